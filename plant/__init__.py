@@ -1,0 +1,4 @@
+"""The saucer's nonlinear 6-DOF plant: components, vehicle, integration, trim and linearization.
+
+Pure physics: no MAVLink, no sockets. See docs/model.md for frames and equations.
+"""

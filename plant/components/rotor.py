@@ -1,0 +1,91 @@
+"""Ducted rotor: blade-element thrust (eq. 14-15) solved with momentum theory (eq. 17) and the
+duct's wake, rotor torque (eq. 16 plus induced torque), and the motor lag.
+
+Let s = V_c + v_i be the axial flow through the disc (m/s), V_c the climb speed of the rotor
+through the air along its axis (body -z). Blade element theory (eq. 14-15 with the twist term as
+the blade pitch at 3/4 radius):
+
+    T_r = N/4 rho a c omega R^2 ( 2/3 omega R theta_75 - s )
+
+Momentum theory with a duct whose exit area is sigma times the disc area (exit velocity s/sigma):
+
+    T_r = 1/2 rho A ( s^2 / sigma^2 - V_c^2 ),    T = rho A s ( s / sigma - V_c )
+
+(total thrust, rotor plus duct; in hover with sigma = 1 the rotor carries half). Equating the two
+gives a quadratic in s, solved in closed form (signed squares keep it monotonic, so one root).
+"""
+
+import math
+
+from numba import njit
+
+from plant.numerics import smooth_abs
+from plant.params import (
+    P_A0,
+    P_AREA,
+    P_CD0,
+    P_CHORD,
+    P_NB,
+    P_R,
+    P_RHO,
+    P_SIGMA,
+    P_STATOR,
+    P_TAU_M,
+    P_THETA,
+    P_WMAX,
+)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rotor_flow(omega, v_climb, p):
+    """Flow through the disc and the rotor's loads.
+
+    Parameters
+    ----------
+    omega : rotor speed (rad/s)
+    v_climb : climb speed of the rotor through the air along the thrust axis (m/s)
+    p : packed parameters
+
+    Returns
+    -------
+    s : axial flow through the disc, V_c + v_i (m/s)
+    thrust : total thrust of rotor and duct along body -z (N)
+    torque : aerodynamic torque on the rotor, against its spin (N m)
+    """
+    rho = p[P_RHO]
+    area = p[P_AREA]
+    sigma = p[P_SIGMA]
+    radius = p[P_R]
+    kb = 0.25 * p[P_NB] * rho * p[P_A0] * p[P_CHORD] * radius * radius  # N s^2/m^2 per rad/s
+    k0 = kb * omega * (2.0 / 3.0) * omega * radius * p[P_THETA]  # T_r at s = 0 (N)
+    k2 = kb * omega  # dT_r/ds (N s/m)
+    a = 0.5 * rho * area / (sigma * sigma)
+    c = k0 + 0.5 * rho * area * v_climb * smooth_abs(v_climb)
+    disc = k2 + math.sqrt(k2 * k2 + 4.0 * a * abs(c))
+    s = 0.0
+    if disc > 1e-12:
+        s = 2.0 * c / disc
+    thrust_rotor = kb * omega * ((2.0 / 3.0) * omega * radius * p[P_THETA] - s)
+    thrust = rho * area * s * (s / sigma - v_climb)
+    # induced torque T_r s / omega (written without the division) + profile torque (eq. 16)
+    induced = kb * ((2.0 / 3.0) * omega * radius * p[P_THETA] - s) * s
+    r2 = radius * radius
+    profile = 0.125 * p[P_NB] * rho * p[P_CHORD] * p[P_CD0] * omega * abs(omega) * r2 * r2
+    return s, thrust, induced + profile, thrust_rotor
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rotor_reaction_torque(torque, p):
+    """Yaw moment on the body from the rotor's aerodynamic torque (N m).
+
+    The rotor spins about body -z; the air's drag torque on it is -Q along the spin axis,
+    i.e. +Q about body z, of which the fixed stators recover the share ``stator_recovery``.
+    """
+    return (1.0 - p[P_STATOR]) * torque
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def motor_lag(omega, throttle, p):
+    """Rotor acceleration (rad/s^2) of the first-order engine/rotor lag to the throttle 0..1."""
+    t = min(1.0, max(0.0, throttle))
+    return (t * p[P_WMAX] - omega) / p[P_TAU_M]

@@ -1,0 +1,81 @@
+"""Control vanes in the duct outflow (eq. 18-19), with stall, and their servos.
+
+Lift coefficient: linear ``a delta`` blended into flat-plate ``2 sin^2(delta) cos(delta)``
+past the stall angle by the Beard-McLain sigmoid; drag ``Cd0 + k (a delta)^2`` blended into
+``2 sin^2(delta)``. The dynamic pressure is that of the duct exit flow s/sigma (the paper uses the
+induced velocity v_i; the two agree in hover with sigma = 1).
+
+Signs (FRD, vanes below the c.g.): a positive roll-vane deflection makes a positive roll
+moment (side force -y), a positive pitch-vane deflection a positive pitch moment (force +x),
+a positive yaw-vane deflection a positive yaw moment. Vane drag pushes the body along +z.
+"""
+
+import math
+
+from numba import njit
+
+from plant.numerics import smooth_abs
+from plant.params import (
+    P_DMAX,
+    P_LPITCH,
+    P_LROLL,
+    P_LYAW,
+    P_NPITCH,
+    P_NROLL,
+    P_NYAW,
+    P_RHO,
+    P_SIGMA,
+    P_SRATE,
+    P_TAU_S,
+    P_VA,
+    P_VCD0,
+    P_VK,
+    P_VM,
+    P_VS,
+    P_VSTALL,
+)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def vane_coefficients(delta, p):
+    """Lift and drag coefficients of one vane at deflection ``delta`` (rad)."""
+    m = p[P_VM]
+    ds = p[P_VSTALL]
+    e1 = math.exp(-m * (delta - ds))
+    e2 = math.exp(m * (delta + ds))
+    blend = (1.0 + e1 + e2) / ((1.0 + e1) * (1.0 + e2))
+    sd = math.sin(delta)
+    cl_lin = p[P_VA] * delta
+    sgn = 1.0 if delta >= 0.0 else -1.0
+    cl = (1.0 - blend) * cl_lin + blend * 2.0 * sgn * sd * sd * math.cos(delta)
+    cd = (1.0 - blend) * (p[P_VCD0] + p[P_VK] * cl_lin * cl_lin) + blend * 2.0 * sd * sd
+    return cl, cd
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def vane_loads(s, d_roll, d_pitch, d_yaw, p):
+    """Forces (N) and moments (N m) of the three vane groups in the duct flow ``s`` (m/s)."""
+    ve = s / p[P_SIGMA]
+    qs = 0.5 * p[P_RHO] * ve * smooth_abs(ve) * p[P_VS]
+    cl_r, cd_r = vane_coefficients(d_roll, p)
+    cl_p, cd_p = vane_coefficients(d_pitch, p)
+    cl_y, cd_y = vane_coefficients(d_yaw, p)
+    lift_roll = p[P_NROLL] * qs * cl_r
+    lift_pitch = p[P_NPITCH] * qs * cl_p
+    fx = lift_pitch
+    fy = -lift_roll
+    fz = qs * (p[P_NROLL] * cd_r + p[P_NPITCH] * cd_p + p[P_NYAW] * cd_y)
+    mx = p[P_LROLL] * lift_roll
+    my = p[P_LPITCH] * lift_pitch
+    mz = p[P_NYAW] * qs * cl_y * p[P_LYAW]
+    return fx, fy, fz, mx, my, mz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def servo_rate(delta, command, p):
+    """Vane rate (rad/s): first-order servo to ``command`` (-1..1 of full deflection), rate
+    limited; the command is clipped to the mechanical stop, so the position stays within it."""
+    c = min(1.0, max(-1.0, command)) * p[P_DMAX]
+    rate = (c - delta) / p[P_TAU_S]
+    lim = p[P_SRATE]
+    return min(lim, max(-lim, rate))

@@ -1,0 +1,137 @@
+"""Stepping the plant: one vehicle (:class:`Simulator`) or many at once (:class:`BatchSimulator`).
+
+Both use the same compiled RK4 (plant/vehicle.py) at a fixed step, 1 kHz by default. The wind is
+sampled at the start of every physics step and held over it. Deterministic: the same initial
+state, inputs and wind give bit-identical results on either path.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from plant.params import SaucerParams
+from plant.state import N_INPUT, N_STATE
+from plant.vehicle import DIAG_AIR_BODY, N_DIAG, new_work, rk4_batch_inplace, rk4_inplace
+
+DEFAULT_DT = 1e-3
+
+
+class WindField(Protocol):
+    """Anything with ``velocity(t, pos_ned) -> (3,)`` air velocity in NED (m/s)."""
+
+    def velocity(self, t: float, pos_ned: np.ndarray) -> np.ndarray: ...
+
+
+def _check_input(u: np.ndarray) -> np.ndarray:
+    u = np.asarray(u, dtype=float)
+    if u.shape[-1] != N_INPUT:
+        raise ValueError(f"actuator input must have {N_INPUT} channels, got shape {u.shape}")
+    if not np.all(np.isfinite(u)):
+        raise ValueError(f"actuator input is not finite: {u}")
+    return u
+
+
+class Simulator:
+    """One vehicle stepped by fixed-step RK4.
+
+    Parameters
+    ----------
+    params : vehicle parameters
+    x0 : (17,) initial state
+    wind : a wind field, or None for still air
+    dt : physics step (s), 1 ms by default
+    """
+
+    def __init__(self, params: SaucerParams, x0: np.ndarray, wind: WindField | None = None,
+                 dt: float = DEFAULT_DT) -> None:
+        x0 = np.array(x0, dtype=float)
+        if x0.shape != (N_STATE,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"initial state must be {N_STATE} finite values")
+        if not dt > 0:
+            raise ValueError(f"dt must be positive, got {dt}")
+        self.params = params
+        self.x = x0
+        self.t = 0.0
+        self.dt = float(dt)
+        self.wind = wind
+        self._steps = 0
+        self._work = new_work()
+        self._wind_now = np.zeros(3)
+        self._u = np.zeros(N_INPUT)
+
+    @property
+    def wind_ned(self) -> np.ndarray:
+        """Wind used in the last step (m/s NED)."""
+        return self._wind_now.copy()
+
+    def step(self, u, n: int = 1) -> np.ndarray:
+        """Advance ``n`` physics steps holding input ``u``; returns the state (a view)."""
+        self._u[:] = _check_input(u)
+        pv = self.params.vector
+        for _ in range(n):
+            if self.wind is not None:
+                self._wind_now[:] = self.wind.velocity(self.t, self.x[0:3])
+            rk4_inplace(self.x, self._u, self._wind_now, pv, self.dt, 1, self._work)
+            self._steps += 1
+            self.t = self._steps * self.dt
+        return self.x
+
+    def specific_force(self) -> np.ndarray:
+        """Specific force in body axes (m/s^2) at the current state, as an accelerometer reads
+        it: non-gravitational force over mass."""
+        from plant.vehicle import diagnostics
+
+        return diagnostics(self.x, self._u, self._wind_now, self.params.vector)[0:3]
+
+    def airspeed(self) -> float:
+        """True airspeed (m/s) at the current state."""
+        from plant.vehicle import diagnostics
+
+        d = diagnostics(self.x, self._u, self._wind_now, self.params.vector)
+        return float(np.linalg.norm(d[DIAG_AIR_BODY:DIAG_AIR_BODY + 3]))
+
+
+class BatchSimulator:
+    """``N`` vehicles stepped together on all cores (numba ``prange``), for Monte Carlo.
+
+    Parameters
+    ----------
+    params : one :class:`SaucerParams` for all, or a sequence of N
+    x0 : (N, 17) initial states
+    dt : physics step (s)
+    """
+
+    def __init__(self, params, x0: np.ndarray, dt: float = DEFAULT_DT) -> None:
+        x0 = np.array(x0, dtype=float)
+        if x0.ndim != 2 or x0.shape[1] != N_STATE:
+            raise ValueError(f"initial states must be (N, {N_STATE}), got {x0.shape}")
+        n = x0.shape[0]
+        if isinstance(params, SaucerParams):
+            pm = np.repeat(params.vector[None, :], n, axis=0)
+        else:
+            if len(params) != n:
+                raise ValueError(f"{len(params)} parameter sets for {n} vehicles")
+            pm = np.stack([p.vector for p in params])
+        self.ps = np.ascontiguousarray(pm)
+        self.x = x0
+        self.dt = float(dt)
+        self.t = 0.0
+        self._steps = 0
+
+    def step(self, u, wind_ned=None, n: int = 1) -> np.ndarray:
+        """Advance all vehicles ``n`` steps with inputs ``u`` (N, 4) and wind (N, 3) held."""
+        u = np.ascontiguousarray(np.broadcast_to(_check_input(u), (self.x.shape[0], N_INPUT)))
+        if wind_ned is None:
+            w = np.zeros((self.x.shape[0], 3))
+        else:
+            w = np.ascontiguousarray(np.broadcast_to(np.asarray(wind_ned, float),
+                                                     (self.x.shape[0], 3)))
+        rk4_batch_inplace(self.x, u, w, self.ps, self.dt, n)
+        self._steps += n
+        self.t = self._steps * self.dt
+        return self.x
+
+
+__all__ = ["Simulator", "BatchSimulator", "WindField", "DEFAULT_DT", "N_DIAG"]

@@ -1,0 +1,188 @@
+"""The saucer wired from its components: forces and moments summed in one place, the rigid-body
+equations (paper eq. 1-2 with the full inertia tensor, attitude by quaternion, position by eq. 9),
+the actuator dynamics, and the fixed-step RK4 integrator shared by the single and batched paths.
+
+All functions here are compiled with numba. The batched path calls exactly the same
+``rk4_inplace`` per vehicle as the single path, so both give bit-identical results.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from plant.components.duct import duct_drag, momentum_drag
+from plant.components.gravity import gravity_force
+from plant.components.ground import ground_contact
+from plant.components.gyro import gyroscopic_moment
+from plant.components.rotor import motor_lag, rotor_flow, rotor_reaction_torque
+from plant.components.vanes import servo_rate, vane_loads
+from plant.frames import quat_to_dcm
+from plant.params import P_I, P_IINV, P_MASS
+from plant.state import N_STATE
+
+# Indices of the diagnostic vector written by `evaluate`.
+DIAG_SPECIFIC_FORCE = 0  # 0:3 specific force in body axes (m/s^2)
+DIAG_DISC_FLOW = 3  # axial flow through the disc (m/s)
+DIAG_THRUST = 4  # total thrust (N)
+DIAG_ROTOR_TORQUE = 5  # aerodynamic torque on the rotor (N m)
+DIAG_AIR_BODY = 6  # 6:9 vehicle velocity through the air, body axes (m/s)
+DIAG_CONTACT = 9  # 9:12 ground contact force, body axes (N)
+N_DIAG = 12
+
+
+@njit(cache=True, error_model="numpy")
+def evaluate(x, u, wind_ned, p, xdot, diag):
+    """State derivative ``xdot`` (written in place) of the full nonlinear model.
+
+    Parameters
+    ----------
+    x : (17,) state (plant/state.py)
+    u : (4,) actuator commands: throttle 0..1, roll, pitch, yaw vanes -1..1
+    wind_ned : (3,) air velocity in NED (m/s)
+    p : packed parameters (plant/params.py)
+    xdot : (17,) output
+    diag : (N_DIAG,) output of diagnostics (specific force etc.), see DIAG_*
+    """
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    r = quat_to_dcm(qw, qx, qy, qz)
+    ub, vb, wb = x[3], x[4], x[5]
+    pr, qr, rr = x[10], x[11], x[12]
+    omega = x[13]
+    d_roll, d_pitch, d_yaw = x[14], x[15], x[16]
+
+    # velocity through the air in body axes: v - R^T wind
+    wn, we, wd = wind_ned[0], wind_ned[1], wind_ned[2]
+    ax = ub - (r[0] * wn + r[3] * we + r[6] * wd)
+    ay = vb - (r[1] * wn + r[4] * we + r[7] * wd)
+    az = wb - (r[2] * wn + r[5] * we + r[8] * wd)
+
+    omega_dot = motor_lag(omega, u[0], p)
+    s, thrust, torque, _ = rotor_flow(omega, -az, p)
+
+    gx, gy, gz = gravity_force(r[6], r[7], r[8], p)
+    vfx, vfy, vfz, vmx, vmy, vmz = vane_loads(s, d_roll, d_pitch, d_yaw, p)
+    dfx, dfy, dfz, dmx, dmy, dmz = duct_drag(ax, ay, az, p)
+    mfx, mfy, mfz, mmx, mmy, mmz = momentum_drag(ax, ay, s + az, p)
+    cfx, cfy, cfz, cmx, cmy, cmz = ground_contact(x[2], r, ub, vb, wb, pr, qr, rr, p)
+    hx, hy, hz = gyroscopic_moment(pr, qr, omega, omega_dot, p)
+    react = rotor_reaction_torque(torque, p)
+
+    # sum of forces (eq. 26-27) and moments, body axes
+    fx_ng = vfx + dfx + mfx + cfx
+    fy_ng = vfy + dfy + mfy + cfy
+    fz_ng = -thrust + vfz + dfz + mfz + cfz
+    mx = vmx + dmx + mmx + cmx + hx
+    my = vmy + dmy + mmy + cmy + hy
+    mz = vmz + dmz + mmz + cmz + hz + react
+
+    m = p[P_MASS]
+    # eq. 9: position rate in NED
+    xdot[0] = r[0] * ub + r[1] * vb + r[2] * wb
+    xdot[1] = r[3] * ub + r[4] * vb + r[5] * wb
+    xdot[2] = r[6] * ub + r[7] * vb + r[8] * wb
+    # eq. 1: translational dynamics in body axes
+    xdot[3] = (fx_ng + gx) / m - (qr * wb - rr * vb)
+    xdot[4] = (fy_ng + gy) / m - (rr * ub - pr * wb)
+    xdot[5] = (fz_ng + gz) / m - (pr * vb - qr * ub)
+    # quaternion kinematics (replaces the Euler-angle form of eq. 3-8)
+    xdot[6] = -0.5 * (qx * pr + qy * qr + qz * rr)
+    xdot[7] = 0.5 * (qw * pr + qy * rr - qz * qr)
+    xdot[8] = 0.5 * (qw * qr - qx * rr + qz * pr)
+    xdot[9] = 0.5 * (qw * rr + qx * qr - qy * pr)
+    # eq. 2 with the full inertia tensor: I w' = M - w x (I w)
+    i_ = P_I
+    hbx = p[i_] * pr + p[i_ + 1] * qr + p[i_ + 2] * rr
+    hby = p[i_ + 3] * pr + p[i_ + 4] * qr + p[i_ + 5] * rr
+    hbz = p[i_ + 6] * pr + p[i_ + 7] * qr + p[i_ + 8] * rr
+    tx = mx - (qr * hbz - rr * hby)
+    ty = my - (rr * hbx - pr * hbz)
+    tz = mz - (pr * hby - qr * hbx)
+    j = P_IINV
+    xdot[10] = p[j] * tx + p[j + 1] * ty + p[j + 2] * tz
+    xdot[11] = p[j + 3] * tx + p[j + 4] * ty + p[j + 5] * tz
+    xdot[12] = p[j + 6] * tx + p[j + 7] * ty + p[j + 8] * tz
+    # actuators
+    xdot[13] = omega_dot
+    xdot[14] = servo_rate(d_roll, u[1], p)
+    xdot[15] = servo_rate(d_pitch, u[2], p)
+    xdot[16] = servo_rate(d_yaw, u[3], p)
+
+    diag[0] = fx_ng / m
+    diag[1] = fy_ng / m
+    diag[2] = fz_ng / m
+    diag[3] = s
+    diag[4] = thrust
+    diag[5] = torque
+    diag[6] = ax
+    diag[7] = ay
+    diag[8] = az
+    diag[9] = cfx
+    diag[10] = cfy
+    diag[11] = cfz
+
+
+@njit(cache=True, error_model="numpy")
+def rk4_inplace(x, u, wind_ned, p, dt, n_steps, work):
+    """Advance ``x`` in place by ``n_steps`` classical RK4 steps of ``dt`` (s).
+
+    Inputs and wind are held over the steps. The quaternion is renormalised after each step.
+    ``work`` is a scratch array from :func:`new_work` (rows 0-3 the stages, 4 the trial
+    state, row 5 the diagnostics: ``work[5, :N_DIAG]`` those of the last step's first stage).
+    """
+    n = x.shape[0]
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    xt = work[4]
+    diag = work[5]
+    for _ in range(n_steps):
+        evaluate(x, u, wind_ned, p, k1, diag)
+        for i in range(n):
+            xt[i] = x[i] + 0.5 * dt * k1[i]
+        evaluate(xt, u, wind_ned, p, k2, diag[N_STATE:])
+        for i in range(n):
+            xt[i] = x[i] + 0.5 * dt * k2[i]
+        evaluate(xt, u, wind_ned, p, k3, diag[N_STATE:])
+        for i in range(n):
+            xt[i] = x[i] + dt * k3[i]
+        evaluate(xt, u, wind_ned, p, k4, diag[N_STATE:])
+        for i in range(n):
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        nq = np.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+        for i in range(6, 10):
+            x[i] /= nq
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def rk4_batch_inplace(xs, us, winds, ps, dt, n_steps):
+    """Batched RK4: vehicle ``i`` is ``xs[i]`` with inputs ``us[i]``, wind ``winds[i]`` and
+    parameters ``ps[i]`` (each (N, ...) arrays), stepped with the same ``rk4_inplace``."""
+    nv = xs.shape[0]
+    for i in prange(nv):
+        work = np.empty((6, N_STATE + N_DIAG))
+        rk4_inplace(xs[i], us[i], winds[i], ps[i], dt, n_steps, work)
+
+
+def new_work() -> np.ndarray:
+    """Scratch array for :func:`rk4_inplace`."""
+    return np.empty((6, N_STATE + N_DIAG))
+
+
+def derivative(x, u, wind_ned, p) -> np.ndarray:
+    """State derivative (NumPy convenience around :func:`evaluate`)."""
+    xdot = np.empty(N_STATE)
+    diag = np.empty(N_DIAG)
+    evaluate(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float),
+             np.ascontiguousarray(wind_ned, dtype=float), p, xdot, diag)
+    return xdot
+
+
+def diagnostics(x, u, wind_ned, p) -> np.ndarray:
+    """Diagnostics vector (specific force, disc flow, thrust, ...) at a state."""
+    xdot = np.empty(N_STATE)
+    diag = np.empty(N_DIAG)
+    evaluate(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float),
+             np.ascontiguousarray(wind_ned, dtype=float), p, xdot, diag)
+    return diag
