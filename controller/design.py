@@ -1,0 +1,322 @@
+"""The saucer's attitude design: the generalized plant of eq. 28 from the linearized hover model,
+the weights, the robust (polytopic) mixed H2/H-infinity synthesis of eq. 30, the PID baseline,
+and the gains file.
+
+Design state (9), chosen so that the attitude is held without steady error against the constant
+moments of a persistent gust (momentum drag at the duct lip)::
+
+    x = [phi, theta, psi, p, q, r, int phi, int theta, int psi]   (rad, rad/s, rad s)
+
+about the attitude setpoint; inputs u = [roll, pitch, yaw vane] commands (-1..1 of full
+deflection) about their trim; u = K x (eq. 31). The servos (20 ms) and the rotor speed are left
+out of the design model and kept in the verification on the full linear model.
+
+Channels (see docs/control.md):
+
+* H-infinity: wind w_inf (m/s NED, scaled by the design gust) -> z_inf = [attitude / att_scale;
+  attitude integral / (att_scale * integral_time); effort_weight * u]: the worst-case gust
+  response.
+* H2: moment disturbances w_h2 (N m, scaled) -> z_h2 = [Q^1/2 x; R^1/2 u]: the average response
+  and the control effort, as an LQR.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from itertools import product
+from pathlib import Path
+
+import numpy as np
+
+from controller.law import (
+    ATT_STATE_NAMES,
+    FlightControlLaw,
+    OuterLoopGains,
+    PidAttitude,
+    StateFeedbackAttitude,
+)
+from plant.linearize import linearize_euler
+from plant.params import SaucerParams
+from plant.trim import trim
+
+GAINS_FORMAT = "saucer-hil-gains/1"
+_ATT = [6, 7, 8, 9, 10, 11]  # phi theta psi p q r in the Euler-coordinate model
+_VANES = [13, 14, 15]  # vane positions
+_PQR = [9, 10, 11]
+INPUT_NAMES = ("roll_vane", "pitch_vane", "yaw_vane")
+
+
+@dataclass(frozen=True)
+class DesignWeights:
+    """Weights and constraints of the attitude design (units in the names)."""
+
+    att_scale_deg: float = 2.0  # attitude that counts as one unit of z_inf
+    effort_weight: float = 0.3  # weight of the vane commands in z_inf
+    integral_time_s: float = 2.0  # the attitude integral enters z_inf divided by this time
+    gust_mps: float = 3.0  # wind that counts as one unit of w_inf (the paper's gust)
+    moment_noise_nm: float = 0.3  # moment disturbance that counts as one unit of w_h2
+    q_att_deg: float = 3.0  # H2 weights: attitude, rate and integral that cost one unit
+    q_rate_dps: float = 40.0
+    q_int_deg_s: float = 3.0
+    r_vane: float = 1.0  # vane command that costs one unit
+    gamma_factor: float = 1.2  # gamma_inf = factor x the H-infinity optimum of the same box
+    alpha: float = 0.3  # closed-loop poles left of -alpha (1/s)
+    cone_deg: float = 60.0  # ... and inside a damping cone (zeta >= cos 60 = 0.5)
+    gain_bound: float = 40.0  # ||K|| bound (vane command per rad), flyable with real servos
+    inertia_range: tuple[float, float] = (0.8, 1.2)
+    mass_range: tuple[float, float] = (0.9, 1.1)
+    vane_range: tuple[float, float] = (0.85, 1.15)
+    altitude_m: float = 3.0
+
+
+@dataclass
+class DesignModel:
+    """The 9-state attitude model of one vertex, from the nonlinear plant's linearization."""
+
+    A: np.ndarray
+    B2: np.ndarray
+    E_wind: np.ndarray
+    B_moment: np.ndarray
+    u0: np.ndarray
+    x0: np.ndarray
+    A_full: np.ndarray
+    B_full: np.ndarray
+    E_full: np.ndarray
+    factors: dict = field(default_factory=dict)
+
+
+def design_model(params: SaucerParams, altitude: float = 3.0) -> DesignModel:
+    """Linearize the nonlinear plant at hover and reduce it to the 9-state design model."""
+    tr = trim(params, altitude=altitude)
+    lm = linearize_euler(params, tr.x, tr.u, tr.wind_ned)
+    dmax = params["vanes.max_deflection"]
+    a = np.zeros((9, 9))
+    a[:6, :6] = lm.A[np.ix_(_ATT, _ATT)]
+    a[6:9, 0:3] = np.eye(3)
+    b = np.zeros((9, 3))
+    # servos as static gains: vane position = command x full deflection
+    b[:6, :] = lm.A[np.ix_(_ATT, _VANES)] * dmax
+    e = np.zeros((9, 3))
+    e[:6, :] = lm.E[_ATT, :]
+    bm = np.zeros((9, 3))
+    bm[3:6, :] = np.linalg.inv(params.inertia)
+    return DesignModel(a, b, e, bm, tr.u, tr.x, lm.A, lm.B, lm.E)
+
+
+def vertex_params(params: SaucerParams, w: DesignWeights) -> list[SaucerParams]:
+    """The corners of the uncertainty box: inertias, mass and vane effectiveness."""
+    out = []
+    for fi, fm, fv in product(w.inertia_range, w.mass_range, w.vane_range):
+        out.append(params.perturbed(inertia=fi, mass=fm, vane_effectiveness=fv))
+    return out
+
+
+def generalized_plant(m: DesignModel, w: DesignWeights) -> dict[str, np.ndarray]:
+    """Matrices of eq. 28 for one vertex (see the module docstring)."""
+    att = math.radians(w.att_scale_deg)
+    # attitude and its integral (per second of the integral's time scale) and the effort
+    cz_inf = np.zeros((9, 9))
+    cz_inf[0:3, 0:3] = np.eye(3) / att
+    cz_inf[3:6, 6:9] = np.eye(3) / (att * w.integral_time_s)
+    dzu_inf = np.zeros((9, 3))
+    dzu_inf[6:9, :] = w.effort_weight * np.eye(3)
+    q = np.r_[np.full(3, 1 / math.radians(w.q_att_deg)),
+              np.full(3, 1 / math.radians(w.q_rate_dps)),
+              np.full(3, 1 / math.radians(w.q_int_deg_s))]
+    cz_h2 = np.zeros((12, 9))
+    cz_h2[0:9, :] = np.diag(q)
+    dzu_h2 = np.zeros((12, 3))
+    dzu_h2[9:12, :] = np.eye(3) / w.r_vane
+    return {"A": m.A, "B2": m.B2, "Bw_inf": m.E_wind * w.gust_mps, "Cz_inf": cz_inf,
+            "Dzu_inf": dzu_inf, "Bw_h2": m.B_moment * w.moment_noise_nm, "Cz_h2": cz_h2,
+            "Dzu_h2": dzu_h2}
+
+
+@dataclass
+class AttitudeDesign:
+    """Result of :func:`design_attitude`."""
+
+    K: np.ndarray
+    result: object  # controller.synthesis.SynthesisResult of the mixed design
+    hinf_optimum: object  # SynthesisResult of the H-infinity level of the same box
+    riccati_hinf_optimum: float  # nominal plant, no pole region / gain bound
+    nominal: DesignModel
+    vertices: list[DesignModel]
+    weights: DesignWeights
+    gamma_inf: float
+    full_loop_max_real: list[float]
+    total_time: float
+
+
+def design_attitude(params: SaucerParams, weights: DesignWeights | None = None,
+                    robust: bool = True, solver: str = "CLARABEL") -> AttitudeDesign:
+    """Run the whole attitude design: box vertices, H-infinity optimum, mixed design.
+
+    Raises
+    ------
+    controller.exceptions.SynthesisError
+        When a synthesis fails its checks (the message says why).
+    """
+    from controller.references import hinf_optimal_level
+    from controller.synthesis import hinf_state_feedback, mixed_h2_hinf
+
+    w = weights or DesignWeights()
+    t0 = time.perf_counter()
+    nominal = design_model(params, w.altitude_m)
+    verts = [design_model(p, w.altitude_m) for p in vertex_params(params, w)] if robust \
+        else [nominal]
+    gps = [generalized_plant(v, w) for v in verts]
+    stack = {k: [g[k] for g in gps] for k in gps[0]}
+    region = {"alpha": w.alpha, "cone_deg": w.cone_deg, "gain_bound": w.gain_bound}
+    hinf = hinf_state_feedback(stack["A"], stack["Bw_inf"], stack["B2"], stack["Cz_inf"], None,
+                               stack["Dzu_inf"], None, solver=solver, **region)
+    gamma = w.gamma_factor * hinf.gamma_inf_bound
+    mixed = mixed_h2_hinf(stack["A"], stack["B2"], Bw_inf=stack["Bw_inf"],
+                          Cz_inf=stack["Cz_inf"], Dzu_inf=stack["Dzu_inf"],
+                          Bw_h2=stack["Bw_h2"], Cz_h2=stack["Cz_h2"], Dzu_h2=stack["Dzu_h2"],
+                          gamma_inf=gamma, solver=solver, **region)
+    g0 = generalized_plant(nominal, w)
+    ric = hinf_optimal_level(g0["A"], g0["Bw_inf"], g0["B2"], g0["Cz_inf"], g0["Dzu_inf"])
+    full = [full_loop_max_real(v, mixed.K, params) for v in verts]
+    return AttitudeDesign(mixed.K, mixed, hinf, ric, nominal, verts, w, gamma, full,
+                          time.perf_counter() - t0)
+
+
+def full_loop_max_real(m: DesignModel, K: np.ndarray, params: SaucerParams) -> float:
+    """Largest real part of the attitude loop closed on the full linear model: the 16 Euler
+    states with servo dynamics and rotor lag plus the three integrators, u = K x."""
+    a = m.A_full
+    b = m.B_full
+    n = a.shape[0]
+    acl = np.zeros((n + 3, n + 3))
+    acl[:n, :n] = a
+    acl[n:, 6:9] = np.eye(3)
+    # u_vanes = K [phi theta psi p q r xi]
+    sel = np.zeros((9, n + 3))
+    sel[0:6, _ATT] = np.eye(6)
+    sel[6:9, n:n + 3] = np.eye(3)
+    acl[:n, :] += b[:, 1:4] @ K @ sel
+    # keep the translational states out: they are the outer loops' business, and u, v, w
+    # are marginally stable without them; study the attitude, rate, rotor and servo block
+    keep = [6, 7, 8, 9, 10, 11, 12, 13, 14, 15, n, n + 1, n + 2]
+    return float(np.max(np.linalg.eigvals(acl[np.ix_(keep, keep)]).real))
+
+
+def pid_baseline(m: DesignModel, bandwidth: float = 8.0, zeta: float = 0.8,
+                 integral_ratio: float = 0.05) -> dict[str, list[float]]:
+    """PID gains per axis placing a second-order attitude response at ``bandwidth`` (rad/s)
+    with damping ``zeta`` on the decoupled design model (the cross-coupling is ignored, as a
+    hand-tuned PID would). The defaults are the slowest integral and a bandwidth well above the
+    rotor's gyroscopic coupling (h / I = 8 rad/s) with which the decoupled PID still flies the
+    paper scenario; at 4 rad/s, or with a faster integral, it loses the vehicle."""
+    b = np.diag(m.B2[3:6, :])
+    kp = bandwidth ** 2 / b
+    kd = 2 * zeta * bandwidth / b
+    ki = integral_ratio * bandwidth * kp
+    return {"kp": kp.tolist(), "ki": ki.tolist(), "kd": kd.tolist()}
+
+
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        if np.iscomplexobj(x):
+            return {"real": x.real.tolist(), "imag": x.imag.tolist()}
+        return x.tolist()
+    if isinstance(x, np.floating | np.integer):
+        return x.item()
+    if isinstance(x, tuple):
+        return list(x)
+    return x
+
+
+def gains_document(d: AttitudeDesign, params: SaucerParams) -> dict:
+    """The gains file content (JSON-ready)."""
+    r = d.result
+    gp = generalized_plant(d.nominal, d.weights)
+    return {
+        "format": GAINS_FORMAT,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "params_file": params.source_file,
+        "sign_convention": "u = K x (paper eq. 31); x = attitude state minus setpoint",
+        "state_names": list(ATT_STATE_NAMES),
+        "state_units": ["rad"] * 3 + ["rad/s"] * 3 + ["rad*s"] * 3,
+        "input_names": list(INPUT_NAMES),
+        "input_units": "normalized vane command, -1..1 of full deflection, about the trim",
+        "K": d.K.tolist(),
+        "trim": {"u": d.nominal.u0.tolist(), "x": d.nominal.x0.tolist(),
+                 "input_names": ["throttle", *INPUT_NAMES]},
+        "design_model": {"A": d.nominal.A.tolist(), "B2": d.nominal.B2.tolist()},
+        "generalized_plant": {k: v.tolist() for k, v in gp.items()},
+        "weights": _jsonable(asdict(d.weights)),
+        "bounds": {"gamma_inf": d.gamma_inf, "gamma2": r.gamma2_bound,
+                   "hinf_optimum_lmi": d.hinf_optimum.gamma_inf_bound,
+                   "hinf_optimum_riccati_nominal": d.riccati_hinf_optimum},
+        "true_norms": {"hinf": r.hinf_norm, "h2": r.h2_norm,
+                       "vertex_hinf": list(r.vertex_hinf_norms),
+                       "vertex_h2": list(r.vertex_h2_norms)},
+        "poles": _jsonable(np.asarray(r.poles)),
+        "vertex_max_real_pole": list(r.vertex_max_real_pole),
+        "full_loop_vertex_max_real_pole": d.full_loop_max_real,
+        "n_vertices": r.n_vertices,
+        "gain_norm": r.gain_norm,
+        "solver": {"name": r.solver, "status": r.status, "solve_time_s": r.solve_time,
+                   "total_design_time_s": d.total_time},
+        "pid_baseline": pid_baseline(d.nominal),
+    }
+
+
+def write_json_atomic(path: str | Path, doc: dict) -> None:
+    """Write JSON so that a crash never leaves a half-written file (temp file + rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(doc, fh, indent=2, default=_jsonable)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class GainsError(ValueError):
+    """A gains file is unusable; the message says what is wrong."""
+
+
+def load_gains(path: str | Path) -> dict:
+    """Read and check a gains file written by ``hil-design``."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as exc:
+        raise GainsError(f"{path}: not valid JSON: {exc}") from exc
+    if doc.get("format") != GAINS_FORMAT:
+        raise GainsError(f"{path}: not a gains file (format {doc.get('format')!r})")
+    k = np.asarray(doc.get("K"), dtype=float)
+    if k.shape != (3, 9) or not np.all(np.isfinite(k)):
+        raise GainsError(f"{path}: 'K' must be a finite 3 x 9 matrix")
+    if doc.get("state_names") != list(ATT_STATE_NAMES):
+        raise GainsError(f"{path}: 'state_names' differ from {list(ATT_STATE_NAMES)}")
+    u = np.asarray(doc.get("trim", {}).get("u"), dtype=float)
+    if u.shape != (4,) or not np.all(np.isfinite(u)) or not 0 < u[0] < 1:
+        raise GainsError(f"{path}: 'trim.u' must be 4 finite inputs with throttle in (0, 1)")
+    return doc
+
+
+def make_law(doc: dict, kind: str = "h2hinf", gravity: float = 9.80665,
+             gains: OuterLoopGains | None = None) -> FlightControlLaw:
+    """Flight control law from a gains document: ``kind`` = ``"h2hinf"`` or ``"pid"``."""
+    u0 = np.asarray(doc["trim"]["u"], float)
+    if kind == "h2hinf":
+        att = StateFeedbackAttitude(np.asarray(doc["K"], float), u0[1:])
+    elif kind == "pid":
+        pid = doc["pid_baseline"]
+        att = PidAttitude(pid["kp"], pid["ki"], pid["kd"], u0[1:])
+    else:
+        raise ValueError(f"unknown controller kind {kind!r} (h2hinf or pid)")
+    return FlightControlLaw(att, float(u0[0]), gravity, gains)

@@ -1,0 +1,207 @@
+"""``hil-sim``: the offline closed loop (nonlinear plant 1 kHz, control law 250 Hz, no network).
+
+``hil-sim --scenario paper --out DIR`` flies the scenario with the H2/H-infinity design and the
+PID baseline and writes ``summary.json``, one time-series table per controller, and PNG plots of
+roll, pitch and yaw in the manner of the paper's Figures 9-11.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+
+def _progress_bar(total: float, label: str, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=round(total), unit="sim s", desc=label, leave=False, file=sys.stderr)
+
+    def tick(t: float) -> None:
+        bar.n = round(t)
+        bar.refresh()
+
+    tick.close = bar.close  # type: ignore[attr-defined]
+    return tick
+
+
+def plot_attitude(records, path: Path, gust_time: float | None, title: str) -> None:
+    """Roll, pitch and yaw against time, one panel each, all controllers overlaid."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for ax, name, label in zip(axes, ("roll", "pitch", "yaw"), ("Roll", "Pitch", "Yaw"),
+                               strict=True):
+        for rec in records:
+            ax.plot(rec.column("t"), rec.column(f"{name}_deg"),
+                    label=("H2/H∞" if rec.controller == "h2hinf" else rec.controller.upper()))
+        ax.plot(records[0].column("t"), records[0].column(f"{name}_sp_deg"), "k--", lw=0.8,
+                label="setpoint (H2/H∞ run)")
+        if gust_time is not None:
+            ax.axvline(gust_time, color="grey", lw=0.8, ls=":")
+        ax.set_ylabel(f"{label} (deg)")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_overview(rec, path: Path, gust_time: float | None) -> None:
+    """Altitude, horizontal position, actuators and wind of one flight."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = rec.column("t")
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    axes[0].plot(t, -rec.column("pd"), label="altitude")
+    axes[0].set_ylabel("altitude (m)")
+    axes[1].plot(t, rec.column("pn"), label="north")
+    axes[1].plot(t, rec.column("pe"), label="east")
+    axes[1].set_ylabel("position (m)")
+    for c in ("throttle", "roll_vane", "pitch_vane", "yaw_vane"):
+        axes[2].plot(t, rec.column(c), label=c)
+    axes[2].set_ylabel("command")
+    for c in ("wind_n", "wind_e", "wind_d"):
+        axes[3].plot(t, rec.column(c), label=c)
+    axes[3].set_ylabel("wind (m/s)")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7)
+        if gust_time is not None:
+            ax.axvline(gust_time, color="grey", lw=0.8, ls=":")
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def largest_gust(scenario, params, doc, kind: str, hi: float = 12.0, tol: float = 0.25) -> float:
+    """Largest northerly step gust (m/s) the design rides out without any actuator saturating
+    for more than one second, by bisection on short runs (gust 2 s after start, 10 s long)."""
+    from controller.design import make_law
+    from hil.offline import fly
+
+    sc = scenario.with_(duration=10.0, land_at=None)
+
+    def ok(v: float) -> bool:
+        s = sc.with_(wind=[{"type": "step", "t": 2.0, "north": v}])
+        r = fly(s, params, make_law(doc, kind, params["environment.gravity"]))
+        sm = r.summary
+        return not sm["diverged"] and sm["longest_saturation_s"] <= 1.0
+
+    lo = 0.0
+    if ok(hi):
+        return hi
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="hil-sim", description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper", help="scenario name or TOML file")
+    ap.add_argument("--out", default=None, help="output folder (default runs/sim-<time>)")
+    ap.add_argument("--params", help="vehicle parameter file (default: the paper's)")
+    ap.add_argument("--gains", default="saucer_gains.json",
+                    help="gains file from hil-design (designed now if it does not exist)")
+    ap.add_argument("--controllers", default="h2hinf,pid",
+                    help="comma-separated: h2hinf, pid (default both)")
+    ap.add_argument("--no-envelope", action="store_true",
+                    help="skip the search for the largest gust ridden out")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+
+    from controller.design import (
+        GainsError,
+        design_attitude,
+        gains_document,
+        load_gains,
+        make_law,
+        write_json_atomic,
+    )
+    from hil.offline import fly
+    from plant.params import ParameterError, load_params
+    from plant.scenario import ScenarioError, load_scenario
+
+    try:
+        params = load_params(a.params)
+        scenario = load_scenario(a.scenario)
+    except (ParameterError, ScenarioError, FileNotFoundError) as exc:
+        print(f"hil-sim: {exc}", file=sys.stderr)
+        return 2
+    gains_path = Path(a.gains)
+    if gains_path.exists():
+        try:
+            doc = load_gains(gains_path)
+        except GainsError as exc:
+            print(f"hil-sim: {exc}", file=sys.stderr)
+            return 2
+    else:
+        print(f"hil-sim: no gains file {gains_path}; running the design (hil-design) first",
+              file=sys.stderr)
+        doc = gains_document(design_attitude(params), params)
+        write_json_atomic(gains_path, doc)
+    out = Path(a.out) if a.out else Path("runs") / time.strftime("sim-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    kinds = [k.strip() for k in a.controllers.split(",") if k.strip()]
+    records = []
+    g = params["environment.gravity"]
+    for kind in kinds:
+        try:
+            law = make_law(doc, kind, g)
+        except ValueError as exc:
+            print(f"hil-sim: {exc}", file=sys.stderr)
+            return 2
+        bar = _progress_bar(scenario.duration, f"{scenario.name} {kind}",
+                            not a.no_progress and sys.stderr.isatty())
+        t0 = time.perf_counter()
+        rec = fly(scenario, params, law, progress=bar)
+        if bar is not None:
+            bar.close()
+        rec.summary["wall_time_s"] = time.perf_counter() - t0
+        rec.write_csv(out / f"timeseries_{kind}.csv")
+        records.append(rec)
+    summary = {"scenario": scenario.name, "description": scenario.description,
+               "gains_file": str(gains_path), "controllers": {}}
+    for rec in records:
+        summary["controllers"][rec.controller] = rec.summary
+    if not a.no_envelope and scenario.gust_time is not None:
+        for rec in records:
+            rec.summary["largest_gust_ridden_mps"] = largest_gust(scenario, params, doc,
+                                                                  rec.controller)
+    if len(records) == 2:
+        h, p = (summary["controllers"].get("h2hinf"), summary["controllers"].get("pid"))
+        if h and p:
+            peak = max(h[f"peak_{ax}_dev_deg"] for ax in ("roll", "pitch", "yaw"))
+            peak_pid = max(p[f"peak_{ax}_dev_deg"] for ax in ("roll", "pitch", "yaw"))
+            summary["h2hinf_beats_pid_on_peak_attitude"] = bool(peak < peak_pid)
+    write_json_atomic(out / "summary.json", summary)
+    title = f"{scenario.name}: {scenario.description}"
+    plot_attitude(records, out / "attitude.png", scenario.gust_time, title)
+    for rec in records:
+        plot_overview(rec, out / f"overview_{rec.controller}.png", scenario.gust_time)
+    for rec in records:
+        s = rec.summary
+        print(f"{rec.controller:>7}: peak dev roll {s['peak_roll_dev_deg']:.2f} pitch "
+              f"{s['peak_pitch_dev_deg']:.2f} yaw {s['peak_yaw_dev_deg']:.2f} deg, settling "
+              f"{s['settling_time_s']} s, saturated {s['saturated']}, diverged {s['diverged']}"
+              + (f", largest gust {s['largest_gust_ridden_mps']:.2f} m/s"
+                 if "largest_gust_ridden_mps" in s else ""))
+    print(f"wrote {out}/summary.json, timeseries_*.csv, attitude.png, overview_*.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,188 @@
+"""Scenario files: what a simulated flight starts from and what happens to it.
+
+A scenario (TOML) names the initial state, wind events, parameter perturbations of the plant,
+sensor noise and the duration; ``hil-sim`` and ``hil-plant`` read the same files. Shipped
+scenarios live in ``plant/scenarios/`` and are found by name (``paper``, ``takeoff``). A wrong
+file is rejected naming the key::
+
+    [scenario]   name, description, duration (s)
+    [initial]    state = "hover" | "ground", altitude (m, hover height or take-off target),
+                 yaw_deg
+    [perturbation]  inertia, mass, vane_effectiveness (factors), or section__name = factor
+    [[wind]]     tables for plant.wind.wind_from_config (step, steady, dryden, ...)
+    [sensors]    noise = true | false, seed, and any SensorConfig field
+    [control]    mode = "fly" | "attitude", estimator = "truth" | "sensors",
+                 land_at (s, optional)
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from plant.params import SaucerParams
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+_KEYS: dict[str, dict[str, type | tuple[type, ...]]] = {
+    "scenario": {"name": str, "description": str, "duration": (int, float)},
+    "initial": {"state": str, "altitude": (int, float), "yaw_deg": (int, float)},
+    "control": {"mode": str, "estimator": str, "land_at": (int, float)},
+}
+
+
+class ScenarioError(ValueError):
+    """A scenario file is unusable; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A checked scenario (see the module docstring for the file format)."""
+
+    name: str
+    duration: float
+    description: str = ""
+    initial_state: str = "hover"
+    altitude: float = 3.0
+    yaw_deg: float = 0.0
+    perturbation: dict[str, float] = field(default_factory=dict)
+    wind: list[dict[str, Any]] = field(default_factory=list)
+    sensor_noise: bool = False
+    sensor_seed: int = 1
+    sensor_config: dict[str, Any] = field(default_factory=dict)
+    mode: str = "fly"
+    estimator: str = "truth"
+    land_at: float | None = None
+    source_file: str = ""
+
+    def make_wind(self):
+        """The scenario's wind field (plant.wind)."""
+        from plant.wind import NoWind, wind_from_config
+
+        return wind_from_config(self.wind) if self.wind else NoWind()
+
+    @property
+    def gust_time(self) -> float | None:
+        """Start time of the first step gust, if any (s)."""
+        times = [float(w.get("t", 0.0)) for w in self.wind if w.get("type") == "step"]
+        return min(times) if times else None
+
+    def plant_params(self, design: SaucerParams) -> SaucerParams:
+        """The plant's parameters: the design model's, perturbed as the scenario says."""
+        return design.perturbed(**self.perturbation) if self.perturbation else design
+
+    def with_(self, **changes) -> Scenario:
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+
+def _number(key: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ScenarioError(f"scenario key '{key}' must be a finite number, got {v!r}")
+    if not lo <= v <= hi:
+        raise ScenarioError(f"scenario key '{key}' = {v} is out of range [{lo}, {hi}]")
+    return float(v)
+
+
+def parse_scenario(doc: dict[str, Any], source: str = "<dict>") -> Scenario:
+    """Check a parsed scenario document.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the first unknown, missing or bad key.
+    """
+    known = set(_KEYS) | {"perturbation", "wind", "sensors"}
+    for sec in doc:
+        if sec not in known:
+            raise ScenarioError(f"unknown scenario section '{sec}' in {source}")
+    for sec, keys in _KEYS.items():
+        table = doc.get(sec, {})
+        if not isinstance(table, dict):
+            raise ScenarioError(f"scenario section '{sec}' must be a table")
+        for k, v in table.items():
+            if k not in keys:
+                raise ScenarioError(f"unknown scenario key '{sec}.{k}' in {source}")
+            if not isinstance(v, keys[k]) or isinstance(v, bool):
+                raise ScenarioError(f"scenario key '{sec}.{k}' has the wrong type ({v!r})")
+    sc = doc.get("scenario", {})
+    if "name" not in sc or "duration" not in sc:
+        raise ScenarioError(f"scenario needs 'scenario.name' and 'scenario.duration' ({source})")
+    duration = _number("scenario.duration", sc["duration"], 0.01, 86400.0)
+    ini = doc.get("initial", {})
+    state = ini.get("state", "hover")
+    if state not in ("hover", "ground"):
+        raise ScenarioError(f"scenario key 'initial.state' must be 'hover' or 'ground', "
+                            f"got {state!r}")
+    altitude = _number("initial.altitude", ini.get("altitude", 3.0), 0.5, 500.0)
+    yaw = _number("initial.yaw_deg", ini.get("yaw_deg", 0.0), -360.0, 360.0)
+    pert = doc.get("perturbation", {})
+    if not isinstance(pert, dict):
+        raise ScenarioError("scenario section 'perturbation' must be a table")
+    pert = {k: _number(f"perturbation.{k}", v, 1e-3, 1e3) for k, v in pert.items()}
+    wind = doc.get("wind", [])
+    if isinstance(wind, dict):
+        wind = [wind]
+    try:
+        from plant.wind import wind_from_config
+
+        if wind:
+            wind_from_config(wind)
+    except ValueError as exc:
+        raise ScenarioError(f"scenario key 'wind': {exc}") from exc
+    sens = dict(doc.get("sensors", {}))
+    noise = sens.pop("noise", False)
+    if not isinstance(noise, bool):
+        raise ScenarioError("scenario key 'sensors.noise' must be true or false")
+    seed = sens.pop("seed", 1)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError("scenario key 'sensors.seed' must be a non-negative integer")
+    if sens:
+        from plant.sensors import SensorConfig
+
+        try:
+            SensorConfig.from_dict(sens)
+        except ValueError as exc:
+            raise ScenarioError(f"scenario key 'sensors': {exc}") from exc
+    ctl = doc.get("control", {})
+    mode = ctl.get("mode", "fly")
+    if mode not in ("fly", "attitude"):
+        raise ScenarioError(f"scenario key 'control.mode' must be 'fly' or 'attitude', "
+                            f"got {mode!r}")
+    est = ctl.get("estimator", "truth")
+    if est not in ("truth", "sensors"):
+        raise ScenarioError(f"scenario key 'control.estimator' must be 'truth' or 'sensors', "
+                            f"got {est!r}")
+    land_at = ctl.get("land_at")
+    if land_at is not None:
+        land_at = _number("control.land_at", land_at, 0.0, duration)
+    s = Scenario(name=sc["name"], duration=duration, description=sc.get("description", ""),
+                 initial_state=state, altitude=altitude, yaw_deg=yaw, perturbation=pert,
+                 wind=list(wind), sensor_noise=noise, sensor_seed=seed, sensor_config=sens,
+                 mode=mode, estimator=est, land_at=land_at, source_file=source)
+    return s
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a scenario by shipped name (``paper``) or by path.
+
+    Raises
+    ------
+    ScenarioError
+        On a malformed file or bad key; FileNotFoundError when there is no such scenario.
+    """
+    p = Path(name_or_path)
+    if not p.suffix and not p.exists():
+        p = SCENARIO_DIR / f"{name_or_path}.toml"
+        if not p.exists():
+            shipped = sorted(f.stem for f in SCENARIO_DIR.glob("*.toml"))
+            raise FileNotFoundError(f"no scenario '{name_or_path}' (shipped: {shipped})")
+    try:
+        doc = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from exc
+    return parse_scenario(doc, str(p))

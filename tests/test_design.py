@@ -1,0 +1,109 @@
+"""The saucer attitude design end to end: model, robust synthesis, gains file, control law."""
+
+import json
+
+import numpy as np
+import pytest
+
+from controller.design import (
+    DesignWeights,
+    GainsError,
+    design_model,
+    full_loop_max_real,
+    gains_document,
+    load_gains,
+    make_law,
+    vertex_params,
+    write_json_atomic,
+)
+from controller.norms import hinf_norm
+from plant.params import load_params
+
+PARAMS = load_params()
+
+
+@pytest.fixture
+def design(paper_design):
+    return paper_design
+
+
+def test_design_model_has_the_gyroscopic_coupling_and_vane_authority():
+    m = design_model(PARAMS)
+    # p' depends on q and q' on p with opposite signs: the spinning rotor's precession
+    assert m.A[3, 4] > 1.0 and m.A[4, 3] < -1.0
+    assert m.A[3, 4] == pytest.approx(-m.A[4, 3], rel=0.05)
+    assert np.all(np.diag(m.B2[3:6]) > 0)  # a positive vane command makes a positive moment
+
+
+def test_robust_design_stabilizes_every_vertex_of_the_box(design):
+    r = design.result
+    assert r.n_vertices == 8
+    assert max(r.vertex_max_real_pole) < -design.weights.alpha * 0.99
+    # on the full linear model with servos and rotor lag too
+    assert max(design.full_loop_max_real) < 0
+    # an interior point of the box, not a vertex, is stable too
+    mid = design_model(PARAMS.perturbed(inertia=1.07, mass=0.96, vane_effectiveness=1.05))
+    assert full_loop_max_real(mid, design.K, PARAMS) < 0
+    # the paper's case: +20 % inertia
+    hi = design_model(PARAMS.perturbed(inertia=1.2))
+    assert np.max(np.linalg.eigvals(hi.A + hi.B2 @ design.K).real) < 0
+
+
+def test_bounds_hold_and_are_checked_independently(design):
+    r = design.result
+    assert r.hinf_norm <= design.gamma_inf * (1 + 1e-4)
+    assert r.h2_norm <= r.gamma2_bound * (1 + 1e-4)
+    # recompute the worst H-infinity norm over the vertices independently of the result
+    from controller.design import generalized_plant
+
+    worst = 0.0
+    for v in design.vertices:
+        g = generalized_plant(v, design.weights)
+        acl = g["A"] + g["B2"] @ design.K
+        worst = max(worst, hinf_norm(acl, g["Bw_inf"], g["Cz_inf"] + g["Dzu_inf"] @ design.K))
+    assert worst == pytest.approx(r.hinf_norm, rel=1e-3)
+    assert design.gamma_inf == pytest.approx(design.weights.gamma_factor
+                                             * design.hinf_optimum.gamma_inf_bound)
+    assert r.gain_norm <= design.weights.gain_bound * 1.001
+
+
+def test_gains_file_round_trip_and_rejection(tmp_path, design):
+    doc = gains_document(design, PARAMS)
+    f = tmp_path / "g.json"
+    write_json_atomic(f, doc)
+    back = load_gains(f)
+    assert np.allclose(back["K"], design.K)
+    assert back["sign_convention"].startswith("u = K x")
+    law = make_law(back, "h2hinf")
+    assert np.allclose(law.attitude.K, design.K)
+    bad = dict(doc)
+    bad["K"] = [[1.0, 2.0]]
+    write_json_atomic(f, bad)
+    with pytest.raises(GainsError, match="3 x 9"):
+        load_gains(f)
+    f.write_text("{ not json")
+    with pytest.raises(GainsError, match="not valid JSON"):
+        load_gains(f)
+    assert not list(tmp_path.glob(".*.tmp"))  # no temp file left behind
+
+
+def test_vertex_box_has_the_declared_corners():
+    v = vertex_params(PARAMS, DesignWeights())
+    assert len(v) == 8
+    masses = sorted({p.mass for p in v})
+    assert masses == pytest.approx([9.0, 11.0])
+    ixx = sorted({p["vehicle.Ixx"] for p in v})
+    assert ixx == pytest.approx([0.8 * 0.85, 1.2 * 0.85])
+
+
+def test_infeasible_gamma_is_reported(design):
+    from controller.design import generalized_plant
+    from controller.exceptions import InfeasibleError
+    from controller.synthesis import mixed_h2_hinf
+
+    g = generalized_plant(design.nominal, design.weights)
+    with pytest.raises(InfeasibleError):
+        mixed_h2_hinf(g["A"], g["B2"], Bw_inf=g["Bw_inf"], Cz_inf=g["Cz_inf"],
+                      Dzu_inf=g["Dzu_inf"], Bw_h2=g["Bw_h2"], Cz_h2=g["Cz_h2"],
+                      Dzu_h2=g["Dzu_h2"], gamma_inf=0.5 * design.riccati_hinf_optimum)
+    json.dumps(gains_document(design, PARAMS))  # the document is JSON-ready
