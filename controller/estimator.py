@@ -94,6 +94,8 @@ REJECT_REASONS = (
 )
 
 _TWO_PI = 2.0 * math.pi
+_BIAS_TILT2 = math.sin(math.radians(5.0)) ** 2  # bias learnt only below 5 deg tilt residual
+_BIAS_HEADING = math.radians(10.0)  # and 10 deg heading residual
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,13 +109,25 @@ class EstimatorConfig:
     decimal_year : float
         Date of the World Magnetic Model field expected at home (decimal year, 2025-2030).
     kp_acc : float
-        Proportional gain of the accelerometer (roll/pitch) correction (rad/s per unit error).
+        Proportional gain of the accelerometer (roll/pitch) correction while moving
+        (rad/s per unit error).
     ki_acc : float
-        Integral (gyro bias) gain of the accelerometer correction (rad/s^2 per unit error).
+        Integral (gyro bias) gain of the accelerometer correction while moving
+        (rad/s^2 per unit error).
     kp_mag : float
-        Proportional gain of the magnetometer (heading) correction (rad/s per rad).
+        Proportional gain of the magnetometer (heading) correction while moving
+        (rad/s per rad).
     ki_mag : float
-        Integral (gyro bias) gain of the magnetometer correction (rad/s^2 per rad).
+        Integral (gyro bias) gain of the magnetometer correction while moving (rad/s^2 per rad).
+    kp_static, ki_static : float
+        Proportional (rad/s per unit error) and integral (rad/s^2 per unit error) gains of both
+        corrections while the vehicle is stationary: the accelerometer then reads gravity only,
+        so high gains converge the attitude and learn the gyro bias in seconds.
+    static_gyro_dev : float
+        Stationary while the RMS deviation of the gyro from its 1 s mean stays below this
+        (rad/s) ...
+    static_accel_dev : float
+        ... and that of the accelerometer below this (m/s^2).
     startup_s : float
         Time after alignment during which the proportional gains are raised (s).
     startup_gain : float
@@ -176,10 +190,14 @@ class EstimatorConfig:
 
     gravity: float = 9.80665
     decimal_year: float = 2026.9
-    kp_acc: float = 1.0
-    ki_acc: float = 0.25
-    kp_mag: float = 1.0
-    ki_mag: float = 0.25
+    kp_acc: float = 0.2
+    ki_acc: float = 0.01
+    kp_mag: float = 0.2
+    ki_mag: float = 0.01
+    kp_static: float = 2.0
+    ki_static: float = 1.0
+    static_gyro_dev: float = 0.01
+    static_accel_dev: float = 0.1
     startup_s: float = 1.5
     startup_gain: float = 4.0
     accel_gate: float = 0.15
@@ -402,6 +420,9 @@ class Estimator:
         # constants of the hot path, read as plain attributes
         self._g = c.gravity
         self._gains = (c.kp_acc, c.ki_acc, c.kp_mag, c.ki_mag)
+        self._gains_static = (c.kp_static, c.ki_static, c.kp_static, c.ki_static)
+        self._static_g2 = c.static_gyro_dev ** 2
+        self._static_a2 = c.static_accel_dev ** 2
         self._startup_s, self._startup_gain = c.startup_s, c.startup_gain
         self._accel_gate = c.accel_gate * c.gravity
         self._mag2_lo = (max(0.0, 1.0 - c.mag_gate) * self._mag_norm) ** 2
@@ -438,6 +459,9 @@ class Estimator:
         self._tilt_res = 1.0  # filtered accel residual (rad), starts unconverged
         self._head_res = 1.0  # filtered mag residual (rad)
         self._converged = False
+        self._static = False
+        self._imu_lp = [0.0] * 6  # 1 s means of gyro (rad/s) and accel (m/s^2)
+        self._dev_g = self._dev_a = 0.0  # their mean square deviations
         var_big = 1.0e4  # m^2, (m/s)^2 before the first measurement
         vb = c.accel_bias_init ** 2
         # per NED axis: state [pos, vel, accel bias], covariance upper triangle
@@ -516,6 +540,8 @@ class Estimator:
         self._q = list(_dcm_to_quat(tnx, tny, tnz, tex, tey, tez, dx, dy, dz))
         self._aligned = True
         self._t_align = self._t if self._t is not None else 0.0
+        self._imu_lp = [0.0, 0.0, 0.0, ax, ay, az]
+        self._dev_g = self._dev_a = 0.0
 
     def _parse_imu(
         self, reading: ImuReading
@@ -630,7 +656,22 @@ class Estimator:
         r20, r21, r22 = 2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), ww - xx - yy + zz
 
         if dt > 0.0:
-            kp_acc, ki_acc, kp_mag, ki_mag = self._gains
+            # stationarity: mean square deviation of gyro and accel from their 1 s means
+            beta = dt / (1.0 + dt)
+            lp = self._imu_lp
+            d0, d1, d2 = gx - lp[0], gy - lp[1], gz - lp[2]
+            d3, d4, d5 = ax - lp[3], ay - lp[4], az - lp[5]
+            lp[0] += beta * d0
+            lp[1] += beta * d1
+            lp[2] += beta * d2
+            lp[3] += beta * d3
+            lp[4] += beta * d4
+            lp[5] += beta * d5
+            self._dev_g += beta * (d0 * d0 + d1 * d1 + d2 * d2 - self._dev_g)
+            self._dev_a += beta * (d3 * d3 + d4 * d4 + d5 * d5 - self._dev_a)
+            static = self._dev_g < self._static_g2 and self._dev_a < self._static_a2
+            self._static = static
+            kp_acc, ki_acc, kp_mag, ki_mag = self._gains_static if static else self._gains
             startup = t - self._t_align < self._startup_s
             if startup:
                 kp_acc *= self._startup_gain
@@ -647,9 +688,10 @@ class Estimator:
                 ey = ux * r22 - uz * r20
                 ez = uy * r20 - ux * r21
                 cx, cy, cz = kp_acc * ex, kp_acc * ey, kp_acc * ez
-                ix, iy, iz = ki_acc * ex, ki_acc * ey, ki_acc * ez
-                self._tilt_res += alpha * (math.sqrt(ex * ex + ey * ey + ez * ez)
-                                           - self._tilt_res)
+                e2 = ex * ex + ey * ey + ez * ez
+                if e2 < _BIAS_TILT2:  # a large error is no bias: leave it to kp
+                    ix, iy, iz = ki_acc * ex, ki_acc * ey, ki_acc * ez
+                self._tilt_res += alpha * (math.sqrt(e2) - self._tilt_res)
             if use_mag:
                 hn = r00 * mx + r01 * my + r02 * mz
                 he = r10 * mx + r11 * my + r12 * mz
@@ -663,10 +705,11 @@ class Estimator:
                     cx += k * r20
                     cy += k * r21
                     cz += k * r22
-                    k = ki_mag * err
-                    ix += k * r20
-                    iy += k * r21
-                    iz += k * r22
+                    if -_BIAS_HEADING < err < _BIAS_HEADING:
+                        k = ki_mag * err
+                        ix += k * r20
+                        iy += k * r21
+                        iz += k * r22
                     self._head_res += alpha * ((err if err > 0.0 else -err) - self._head_res)
             if not startup:  # let the proportional terms settle before integrating a bias
                 bm = self._bias_max
@@ -973,6 +1016,7 @@ class Estimator:
         out: dict[str, Any] = dict(checks)
         out["healthy"] = all(checks.values())
         out.update(
+            stationary=self._static,
             time_s=self._t if self._t is not None else math.nan,
             tilt_residual_deg=math.degrees(self._tilt_res),
             heading_residual_deg=math.degrees(self._head_res),

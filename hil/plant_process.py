@@ -1,0 +1,303 @@
+"""``hil-plant``: the simulation computer. Serves the PX4 Simulator MAVLink API.
+
+Streams HIL_SENSOR (250 Hz), HIL_GPS (10 Hz), HIL_STATE_QUATERNION (ground truth, 50 Hz) and
+HEARTBEAT (1 Hz) to a flight controller (our ``hil-fc`` or a real PX4), and drives the plant's
+actuators from its HIL_ACTUATOR_CONTROLS (saucer channel map: throttle, roll, pitch and yaw
+vanes). Disarmed means the rotor stopped.
+
+Two pacings:
+
+* lockstep (default): one sensor period per actuator reply; the simulated clock is the only
+  clock. Until the first lockstep reply (PX4 waits for sensors at boot) and while the flight
+  controller is away, sensors go out at real-time pace.
+* ``--realtime``: paced to the wall clock, never blocking on the flight controller; holds the
+  last command, and cuts to a failsafe (throttle idle, vanes centred, logged) when commands
+  stop for ``--failsafe-timeout`` s, resuming when they return. Reports step jitter and the
+  real-time factor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hil.link import Link, LinkError
+from hil.wire import (
+    ActuatorCommand,
+    gps_to_hil_gps,
+    hil_actuator_controls_to_command,
+    imu_to_hil_sensor,
+    is_lockstep,
+    mavlink2,
+    truth_to_hil_state,
+)
+from plant.frames import dcm
+from plant.params import load_params
+from plant.scenario import load_scenario
+
+log = logging.getLogger("hil-plant")
+
+SENSOR_HZ = 250
+PHYSICS_HZ = 1000
+TRUTH_EVERY = 5  # HIL_STATE_QUATERNION at 50 Hz
+DEFAULT_LINK = "tcpin:127.0.0.1:4560"
+
+
+@dataclass
+class PlantStats:
+    """What the plant measured of its own run (printed and written with ``--stats``)."""
+
+    steps: int = 0
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    lockstep_replies: int = 0
+    commands_applied: int = 0
+    failsafe_events: list = field(default_factory=list)
+    jitter_us: list = field(default_factory=list)
+    latency_us: list = field(default_factory=list)
+
+    def summary(self, link: Link) -> dict:
+        j = np.asarray(self.jitter_us) if self.jitter_us else np.zeros(1)
+        lat = np.asarray(self.latency_us) if self.latency_us else np.zeros(1)
+        return {
+            "steps": self.steps,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "real_time_factor": self.sim_time_s / self.wall_time_s if self.wall_time_s else 0,
+            "lockstep_replies": self.lockstep_replies,
+            "commands_applied": self.commands_applied,
+            "jitter_us": {"p50": float(np.percentile(j, 50)), "p99": float(np.percentile(j, 99)),
+                          "max": float(np.max(j))},
+            "sensor_to_actuator_latency_us": {
+                "p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
+                "max": float(np.max(lat))},
+            "failsafe_events": self.failsafe_events,
+            "link": link.counters(),
+        }
+
+
+class PlantServer:
+    """The plant wired to a MAVLink link (one object so tests can drive it in-process)."""
+
+    def __init__(self, link: Link, scenario, params, *, realtime: bool = False,
+                 truth: bool = True, failsafe_timeout: float = 0.3, seed: int | None = None,
+                 start_on_ground: bool = True) -> None:
+        from plant.geodesy import Home
+        from plant.sensors import SensorConfig, SensorSuite
+        from plant.sim import Simulator
+        from plant.trim import resting_state
+
+        self.link = link
+        self.scenario = scenario
+        self.params = scenario.plant_params(params)
+        self.realtime = realtime
+        self.truth = truth
+        self.failsafe_timeout = failsafe_timeout
+        x0 = resting_state(params, yaw=math.radians(scenario.yaw_deg)) if start_on_ground \
+            else __import__("hil.offline", fromlist=["x"]).initial_state(scenario, params)
+        self.sim = Simulator(self.params, x0, wind=scenario.make_wind(), dt=1.0 / PHYSICS_HZ)
+        home = Home(*self.params.home)
+        cfg = (SensorConfig.from_dict(scenario.sensor_config) if scenario.sensor_noise
+               else SensorConfig.noiseless(**scenario.sensor_config))
+        self.sensors = SensorSuite(cfg, home, seed=scenario.sensor_seed if seed is None
+                                   else seed)
+        self.cmd = ActuatorCommand(0.0, 0.0, 0.0, 0.0, False, 0)
+        self.stats = PlantStats()
+        self.failsafe = False
+        self._last_cmd_wall = -math.inf
+        self._got_lockstep = False
+        self._hb_next = 0.0
+        self._stop = False
+        self._sent_wall = 0.0
+
+    # ------------------------------------------------------------------ one sensor period
+    def _u(self) -> np.ndarray:
+        c = self.cmd
+        if self.failsafe or not c.armed:
+            return np.zeros(4)
+        return np.array([c.throttle, c.roll, c.pitch, c.yaw])
+
+    def send_sensors(self) -> None:
+        sim = self.sim
+        x = sim.x
+        t = sim.t
+        vel_ned = dcm(x[6:10]) @ x[3:6]
+        sf = sim.specific_force()
+        imu = self.sensors.imu(t, x[6:10], x[10:13], sf, x[0:3], vel_ned)
+        if self.stats.steps % TRUTH_EVERY == 0 and self.truth:
+            tr = self.sensors.truth(t, x[6:10], x[10:13], x[0:3], vel_ned, sf, sim.wind_ned)
+            self.link.send(truth_to_hil_state(tr))
+        fix = self.sensors.gps(t, x[0:3], vel_ned)
+        if fix is not None:
+            self.link.send(gps_to_hil_gps(fix))
+        self.link.send(imu_to_hil_sensor(imu))
+        self._sent_wall = time.perf_counter()
+        self._sent_usec = int(round(t * 1e6))
+
+    def _heartbeat(self, now_wall: float) -> None:
+        if now_wall >= self._hb_next:
+            self._hb_next = now_wall + 1.0
+            self.link.send(mavlink2.MAVLink_heartbeat_message(
+                mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink2.MAV_STATE_ACTIVE, 3))
+
+    def _take(self, msgs) -> bool:
+        """Apply actuator messages; True if one answers the last sensor sample (lockstep)."""
+        answered = False
+        for m in msgs:
+            if m.get_type() != "HIL_ACTUATOR_CONTROLS":
+                continue
+            cmd = hil_actuator_controls_to_command(m)
+            self.cmd = cmd
+            self.stats.commands_applied += 1
+            self._last_cmd_wall = time.monotonic()
+            if self.failsafe:
+                self.failsafe = False
+                self._event("failsafe released", "actuator commands resumed")
+            if is_lockstep(m):
+                self._got_lockstep = True
+                if cmd.time_usec >= self._sent_usec:
+                    answered = True
+                    self.stats.latency_us.append((time.perf_counter() - self._sent_wall) * 1e6)
+        return answered
+
+    def _event(self, what: str, why: str) -> None:
+        ev = {"event": what, "reason": why, "sim_time_s": round(self.sim.t, 4),
+              "wall_time": time.time()}
+        self.stats.failsafe_events.append(ev)
+        log.warning("%s at t=%.3f s: %s", what, self.sim.t, why)
+
+    def _check_failsafe(self) -> None:
+        silent = time.monotonic() - self._last_cmd_wall
+        if not self.failsafe and self.cmd.armed and silent > self.failsafe_timeout:
+            self.failsafe = True
+            self._event("failsafe engaged",
+                        f"no actuator command for {silent:.3f} s (limit "
+                        f"{self.failsafe_timeout} s): throttle idle, vanes centred")
+
+    def advance(self) -> None:
+        self.sim.step(self._u(), PHYSICS_HZ // SENSOR_HZ)
+        self.stats.steps += 1
+        self.stats.sim_time_s = self.sim.t
+        if not np.all(np.isfinite(self.sim.x)):
+            raise RuntimeError("plant state is no longer finite")
+
+    # ------------------------------------------------------------------ loops
+    def run(self, duration: float | None = None) -> dict:
+        period = 1.0 / SENSOR_HZ
+        t_wall0 = time.perf_counter()
+        next_t = t_wall0
+        while not self._stop and (duration is None or self.sim.t < duration - 1e-9):
+            now = time.perf_counter()
+            self._heartbeat(now)
+            if self.realtime or not self._got_lockstep or not self.link.connected:
+                # pace to the wall clock
+                if now < next_t:
+                    self._take(self.link.poll(next_t - now))
+                    now = time.perf_counter()
+                    if now < next_t:
+                        time.sleep(next_t - now)
+                start = time.perf_counter()
+                if self.realtime:
+                    self.stats.jitter_us.append(max(0.0, (start - next_t) * 1e6))
+                next_t += period
+                if start - next_t > 0.5:  # fell far behind (suspended): re-anchor
+                    next_t = start
+                self.send_sensors()
+                self._take(self.link.poll(0.0))
+                self._check_failsafe()
+                if not self.realtime and self._got_lockstep and not self.link.connected:
+                    self._got_lockstep = False
+                    self._event("lockstep paused", "flight controller disconnected")
+                self.advance()
+            else:
+                self.send_sensors()
+                waited = time.perf_counter()
+                while not self._stop:
+                    if self._take(self.link.poll(0.1)):
+                        self.stats.lockstep_replies += 1
+                        break
+                    if not self.link.connected:
+                        self._got_lockstep = False
+                        self._event("lockstep paused", "flight controller disconnected")
+                        break
+                    if time.perf_counter() - waited > 0.1:
+                        self.send_sensors()  # a lost frame must not stall the lockstep
+                        waited = time.perf_counter()
+                if self._got_lockstep:
+                    self.advance()
+                else:
+                    next_t = time.perf_counter()
+        self.stats.wall_time_s = time.perf_counter() - t_wall0
+        return self.stats.summary(self.link)
+
+    def stop(self, *_args) -> None:
+        self._stop = True
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="hil-plant", description=__doc__.splitlines()[0])
+    ap.add_argument("--link", default=DEFAULT_LINK,
+                    help=f"pymavlink connection string (default {DEFAULT_LINK}; a serial "
+                         "device such as /dev/ttyACM0 for PX4 HITL)")
+    ap.add_argument("--baud", type=int, default=921600, help="serial baud rate")
+    ap.add_argument("--scenario", default="takeoff", help="scenario name or TOML file")
+    ap.add_argument("--params", help="vehicle parameter file (default: the paper's)")
+    ap.add_argument("--realtime", action="store_true", help="pace to the wall clock")
+    ap.add_argument("--no-truth", action="store_true", help="do not send HIL_STATE_QUATERNION")
+    ap.add_argument("--failsafe-timeout", type=float, default=0.3,
+                    help="realtime: seconds without commands before the failsafe (default 0.3)")
+    ap.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    ap.add_argument("--stats", help="write the run's timing figures (JSON) here at exit")
+    ap.add_argument("--seed", type=int, help="sensor noise seed (default: the scenario's)")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO,
+                        format="%(asctime)s hil-plant %(levelname)s %(message)s")
+    if a.failsafe_timeout <= 0 or not math.isfinite(a.failsafe_timeout):
+        print("hil-plant: --failsafe-timeout must be a positive number", file=sys.stderr)
+        return 2
+    try:
+        params = load_params(a.params)
+        scenario = load_scenario(a.scenario)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"hil-plant: {exc}", file=sys.stderr)
+        return 2
+    try:
+        link = Link(a.link, baud=a.baud, source_system=1, source_component=51,
+                    name="sim-link", timeout_s=max(1.0, a.failsafe_timeout))
+    except (LinkError, OSError) as exc:
+        print(f"hil-plant: cannot open the simulator link {a.link!r}: {exc}", file=sys.stderr)
+        return 2
+    server = PlantServer(link, scenario, params, realtime=a.realtime, truth=not a.no_truth,
+                         failsafe_timeout=a.failsafe_timeout, seed=a.seed)
+    signal.signal(signal.SIGTERM, server.stop)
+    signal.signal(signal.SIGINT, server.stop)
+    log.info("serving %s on %s (%s, scenario %s)", "PX4 simulator API", a.link,
+             "realtime" if a.realtime else "lockstep", scenario.name)
+    try:
+        stats = server.run(a.duration)
+    finally:
+        link.close()
+    line = (f"hil-plant: {stats['sim_time_s']:.2f} s simulated in {stats['wall_time_s']:.2f} s "
+            f"(x{stats['real_time_factor']:.2f})")
+    if a.realtime:
+        j = stats["jitter_us"]
+        line += f", jitter p50 {j['p50']:.0f} us p99 {j['p99']:.0f} us max {j['max']:.0f} us"
+    print(line, file=sys.stderr)
+    if a.stats:
+        Path(a.stats).write_text(json.dumps(stats, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
