@@ -6,3 +6,5 @@ versions, pole regions) lives in `controller.synthesis`, its LMI building blocks
 `controller.references`; exceptions in `controller.exceptions`.  Nothing is imported here so
 that ``import controller`` stays cheap.
 """
+
+import plant._jit  # noqa: F401,E402  (numba cache keyed by source; before numba)

@@ -16,16 +16,24 @@ Attitude
       (`plant.geodesy.magnetic_field_ned`), so the heading is true heading, declination included,
       and a magnetic disturbance cannot tilt roll or pitch.
 
+    Two gain sets: while the vehicle is stationary (gyro and accelerometer steady about their
+    1 s means) the accelerometer reads gravity alone and high gains (``kp_acc_static``
+    ...) converge the attitude and learn the gyro bias within seconds; otherwise low
+    gains (``kp_acc`` ...) trust the gyro, so that the horizontal accelerations of flight
+    (which an accelerometer cannot tell from tilt) move the estimate little. The bias is not
+    integrated while a residual is large (over 3 deg tilt, 5 deg heading).
+
     The first usable sample aligns the attitude directly (accelerometer down, magnetometer
     north: TRIAD); for ``startup_s`` after alignment the proportional gains are multiplied by
-    ``startup_gain``. Rates are ``gyro - bias``.
+    ``startup_gain`` and no bias is integrated. Rates are ``gyro - bias``.
 
 Position and velocity
     Three independent 3-state Kalman filters, one per NED axis, on ``[position, velocity,
     accelerometer bias]``. They predict with the accelerometer rotated to NED plus gravity and
     are corrected by the barometer (down position ``-(pressure_alt - home.alt_m)``, every IMU
     sample) and by GNSS (north/east position, and velocity on all three axes). GNSS altitude is
-    not fused: the barometer holds the vertical, as the brief of this module asks.
+    not fused: the barometer holds the vertical. No barometer offset is estimated:
+    ``pressure_alt`` at home is taken to be ``home.alt_m``.
 
     GNSS delay: a fix describes the vehicle ``gps_delay_s`` before its time stamp. The filter
     keeps a short history (``history_s``) of its position and velocity, forms the innovation
@@ -40,7 +48,8 @@ Robustness
     `Estimator.rejected`. A non-finite gyroscope or accelerometer rejects the whole IMU sample
     (it cannot be propagated); a bad magnetometer or barometer value only skips that sensor.
     GNSS rejected for ``gps_reset_s`` in a row (e.g. after a jump) resets the horizontal position
-    and velocity to GNSS.
+    and velocity to GNSS; the barometer rejected for ``baro_reset_s`` in a row resets the down
+    position to it. Test ratios are ``y^2 / (gate^2 S)`` (1 at the gate).
 
 Examples
 --------
@@ -94,8 +103,8 @@ REJECT_REASONS = (
 )
 
 _TWO_PI = 2.0 * math.pi
-_BIAS_TILT2 = math.sin(math.radians(5.0)) ** 2  # bias learnt only below 5 deg tilt residual
-_BIAS_HEADING = math.radians(10.0)  # and 10 deg heading residual
+_BIAS_TILT2 = math.sin(math.radians(3.0)) ** 2  # bias learnt only below 3 deg tilt residual
+_BIAS_HEADING = math.radians(5.0)  # and 5 deg heading residual
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,10 +128,10 @@ class EstimatorConfig:
         (rad/s per rad).
     ki_mag : float
         Integral (gyro bias) gain of the magnetometer correction while moving (rad/s^2 per rad).
-    kp_static, ki_static : float
-        Proportional (rad/s per unit error) and integral (rad/s^2 per unit error) gains of both
-        corrections while the vehicle is stationary: the accelerometer then reads gravity only,
-        so high gains converge the attitude and learn the gyro bias in seconds.
+    kp_acc_static, ki_acc_static, kp_mag_static, ki_mag_static : float
+        The same four gains while the vehicle is stationary: the accelerometer then reads
+        gravity only, so high gains converge the attitude and learn the gyro bias in seconds
+        (the magnetometer's are lower: its heading noise is larger).
     static_gyro_dev : float
         Stationary while the RMS deviation of the gyro from its 1 s mean stays below this
         (rad/s) ...
@@ -168,6 +177,9 @@ class EstimatorConfig:
     gps_reset_s : float
         GNSS rejected by the innovation gate this long in a row resets the horizontal state to
         GNSS (s).
+    baro_reset_s : float
+        Barometer rejected by the innovation gate this long in a row resets the down position
+        to it (s).
     gps_min_satellites : int
         Fewest satellites for a usable fix.
     gps_max_eph : float
@@ -194,8 +206,10 @@ class EstimatorConfig:
     ki_acc: float = 0.01
     kp_mag: float = 0.2
     ki_mag: float = 0.01
-    kp_static: float = 2.0
-    ki_static: float = 1.0
+    kp_acc_static: float = 2.0
+    ki_acc_static: float = 1.0
+    kp_mag_static: float = 1.0
+    ki_mag_static: float = 0.25
     static_gyro_dev: float = 0.01
     static_accel_dev: float = 0.1
     startup_s: float = 1.5
@@ -216,6 +230,7 @@ class EstimatorConfig:
     history_s: float = 0.5
     innovation_gate: float = 5.0
     gps_reset_s: float = 5.0
+    baro_reset_s: float = 2.0
     gps_min_satellites: int = 6
     gps_max_eph: float = 5.0
     gps_max_epv: float = 10.0
@@ -415,12 +430,13 @@ class Estimator:
         self.declination_rad: float = math.atan2(float(mag[1]), float(mag[0]))
         """Magnetic declination at home (rad, east positive)."""
         self._mag_norm = float(np.linalg.norm(mag))
-        self._n_hist = max(4, int(math.ceil(config.history_s * 250.0)) + 2)
+        # history for IMU rates up to 1 kHz; a lookup walks back only as far as the delay
+        self._n_hist = max(4, int(math.ceil(config.history_s * 1000.0)) + 2)
         c = config
         # constants of the hot path, read as plain attributes
         self._g = c.gravity
         self._gains = (c.kp_acc, c.ki_acc, c.kp_mag, c.ki_mag)
-        self._gains_static = (c.kp_static, c.ki_static, c.kp_static, c.ki_static)
+        self._gains_static = (c.kp_acc_static, c.ki_acc_static, c.kp_mag_static, c.ki_mag_static)
         self._static_g2 = c.static_gyro_dev ** 2
         self._static_a2 = c.static_accel_dev ** 2
         self._startup_s, self._startup_gain = c.startup_s, c.startup_gain
@@ -437,6 +453,7 @@ class Estimator:
         self._head_lost = math.radians(max(20.0, 4.0 * c.heading_converged_deg))
         self._home_alt = home.alt_m
         self._baro_var = c.baro_std ** 2
+        self._baro_reset_s = c.baro_reset_s
         self._gate2 = c.innovation_gate ** 2
         self.reset()
 
@@ -447,15 +464,14 @@ class Estimator:
         self._aligned = False
         self._q = [1.0, 0.0, 0.0, 0.0]
         self._bias = [0.0, 0.0, 0.0]
-        self._rates = (0.0, 0.0, 0.0)
         self._t: float | None = None  # time of the last accepted IMU sample (s)
         self._t_seen = -math.inf  # latest finite IMU time stamp, accepted or not (s)
         self._t_align = math.nan
         self._t_gyro = self._t_mag = self._t_baro = -math.inf
         self._t_gps = -math.inf  # last usable fix (passed the quality checks)
-        self._t_gps_fused = -math.inf
         self._t_gps_last_stamp = -math.inf
         self._gps_reject_since: float | None = None
+        self._baro_reject_since: float | None = None
         self._tilt_res = 1.0  # filtered accel residual (rad), starts unconverged
         self._head_res = 1.0  # filtered mag residual (rad)
         self._converged = False
@@ -478,6 +494,9 @@ class Estimator:
         self._gps_pos_ratio = 0.0
         self._gps_vel_ratio = 0.0
         self.gps_resets = 0
+        """Horizontal resets to GNSS after persistent rejection (count)."""
+        self.baro_resets = 0
+        """Down-position resets to the barometer after persistent rejection (count)."""
         self._rejected = dict.fromkeys(REJECT_REASONS, 0)
         self._estimate = Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
                                   np.zeros(3))
@@ -786,10 +805,19 @@ class Estimator:
                 s = p00 + self._baro_var
                 y = down - xd[0]
                 ratio = y * y / (s * self._gate2)  # squared test ratio
-                self._baro_ratio += 0.05 * (ratio - self._baro_ratio)
+                # filtered over ~0.1 s, one outlier counting at most 2
+                self._baro_ratio += 0.05 * ((ratio if ratio < 2.0 else 2.0) - self._baro_ratio)
                 if ratio > 1.0:
                     self._reject("baro_innovation")
+                    since = self._baro_reject_since
+                    if since is None:
+                        self._baro_reject_since = t
+                    elif t - since >= self._baro_reset_s:  # a step that persists: accept it
+                        corr[2] += down - xd[0]
+                        self._init_baro(down, keep_velocity=True)
+                        self.baro_resets += 1
                 else:
+                    self._baro_reject_since = None
                     k0, k1, k2 = p00 / s, p01 / s, p02 / s
                     dp, dv = k0 * y, k1 * y
                     xd[0] += dp
@@ -823,14 +851,21 @@ class Estimator:
         self._estimate = est
         return est
 
-    def _init_baro(self, down: float) -> None:
-        """First barometer sample: set the down position (m) and settle its variance."""
+    def _init_baro(self, down: float, keep_velocity: bool = False) -> None:
+        """Set the down position to a barometer sample (m) and its variance to the baro's.
+
+        The first sample also zeroes the vertical velocity; a reset after a persistent
+        barometer step (`keep_velocity`) keeps it.
+        """
         xd, pd = self._xd, self._pd
         xd[0] = down
-        xd[1] = 0.0
         pd[0], pd[1], pd[2] = self._baro_var, 0.0, 0.0
-        pd[3], pd[4] = (pd[3] if pd[3] < 1.0 else 1.0), 0.0
+        if not keep_velocity:
+            xd[1] = 0.0
+            pd[3], pd[4] = (pd[3] if pd[3] < 1.0 else 1.0), 0.0
         self._have_baro = True
+        self._baro_reject_since = None
+        self._baro_ratio = 0.0
 
     # ------------------------------------------------------------------ GNSS
     def _delayed_state(self, t_meas: float) -> list[float] | None:
@@ -908,7 +943,6 @@ class Estimator:
         if not self._have_gps or delayed is None:
             self._reset_horizontal(pn, pe, vn, ve, delayed, r_pos, r_vel)
             self._have_gps = True
-            self._t_gps_fused = t
             return True
         gate = c.innovation_gate
         gate2 = gate * gate
@@ -940,7 +974,6 @@ class Estimator:
             self._reject("gps_vel_innovation")
         if fused and pos_ratio <= 1.0:
             self._gps_reject_since = None
-            self._t_gps_fused = t
         else:
             if self._gps_reject_since is None:
                 self._gps_reject_since = t
@@ -948,7 +981,6 @@ class Estimator:
                 self._reset_horizontal(pn, pe, vn, ve, delayed, r_pos, r_vel)
                 self.gps_resets += 1
                 self._gps_reject_since = None
-                self._t_gps_fused = t
                 return True
         return fused
 
@@ -989,7 +1021,8 @@ class Estimator:
             rejected in a row) and ``healthy`` (all of them); numbers ``time_s``,
             ``tilt_residual_deg``, ``heading_residual_deg``, ``baro_test_ratio``,
             ``gps_pos_test_ratio``, ``gps_vel_test_ratio`` (1 = at the gate),
-            ``pos_std_m`` (horizontal), ``gps_resets``; and ``rejected`` (counts by reason).
+            ``pos_std_m`` (horizontal), ``gps_resets``, ``baro_resets``; ``stationary`` (the
+            high static gains are in use); and ``rejected`` (counts by reason).
         """
         c = self.config
         now = self._t_seen if now_s is None else float(now_s)
@@ -1011,6 +1044,7 @@ class Estimator:
                 and self._gps_pos_ratio <= 1.0
                 and self._gps_vel_ratio <= 1.0
                 and self._gps_reject_since is None
+                and self._baro_reject_since is None
             ),
         }
         out: dict[str, Any] = dict(checks)
@@ -1025,6 +1059,7 @@ class Estimator:
             gps_vel_test_ratio=self._gps_vel_ratio,
             pos_std_m=pos_std,
             gps_resets=self.gps_resets,
+            baro_resets=self.baro_resets,
             rejected=self.rejected,
         )
         return out

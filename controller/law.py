@@ -334,6 +334,10 @@ class TupleLawAdapter:
     def __init__(self, law: FlightControlLaw) -> None:
         self.law = law
         self.last: Command | None = None
+        # compile the kernel now, not in the first control step of a flight
+        law.update(Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]),
+                            np.zeros(3)), Target())
+        law.reset(1)
 
     @property
     def name(self) -> str:

@@ -46,14 +46,15 @@ class FlightRecord:
 
 
 def initial_state(scenario: Scenario, design: SaucerParams) -> np.ndarray:
-    """Initial plant state: the design model's hover trim at the scenario's altitude and yaw,
-    or resting on the ground."""
+    """Initial plant state: the design model's hover trim at the scenario's altitude, with its
+    initial roll, pitch and yaw, or resting on the ground."""
     yaw = math.radians(scenario.yaw_deg)
     if scenario.initial_state == "ground":
         return resting_state(design, yaw=yaw)
     tr = trim(design, altitude=scenario.altitude)
     x = tr.x.copy()
-    x[6:10] = euler_to_quat(0.0, 0.0, yaw)
+    x[6:10] = euler_to_quat(math.radians(scenario.roll_deg), math.radians(scenario.pitch_deg),
+                            yaw)
     return x
 
 
@@ -86,6 +87,11 @@ def fly(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
     estimator, sensors = None, None
     if scenario.estimator == "sensors":
         estimator, sensors = _make_estimation(scenario, plant_params)
+    noise = None
+    if scenario.estimator == "truth_noise":
+        from plant.truth_noise import TruthNoise
+
+        noise = TruthNoise([scenario.sensor_seed], **scenario.truth_noise)
     data = np.full((n, len(COLUMNS)), np.nan)
     law.reset(1)
     landed = False
@@ -95,6 +101,10 @@ def fly(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
         t = k / CONTROL_HZ
         truth = Estimate.from_state(t, sim.x)
         est = truth if estimator is None else _estimate(estimator, sensors, sim, t)
+        if noise is not None:
+            p_, v_, q_, w_ = noise.apply(truth.pos_ned[None], truth.vel_ned[None],
+                                         truth.quat[None], truth.rates[None])
+            est = Estimate(t, p_[0], v_[0], q_[0], w_[0])
         mode = "idle" if (landed or (scenario.initial_state == "ground" and t < 1.0)) else (
             "fly" if scenario.mode == "fly" else "attitude")
         tgt_pos = hold

@@ -1,6 +1,6 @@
 """``hil-plant``: the simulation computer. Serves the PX4 Simulator MAVLink API.
 
-Streams HIL_SENSOR (250 Hz), HIL_GPS (10 Hz), HIL_STATE_QUATERNION (ground truth, 50 Hz) and
+Streams HIL_SENSOR (250 Hz), HIL_GPS (10 Hz), HIL_STATE_QUATERNION (ground truth, 250 Hz) and
 HEARTBEAT (1 Hz) to a flight controller (our ``hil-fc`` or a real PX4), and drives the plant's
 actuators from its HIL_ACTUATOR_CONTROLS (saucer channel map: throttle, roll, pitch and yaw
 vanes). Disarmed means the rotor stopped.
@@ -48,7 +48,7 @@ log = logging.getLogger("hil-plant")
 
 SENSOR_HZ = 250
 PHYSICS_HZ = 1000
-TRUTH_EVERY = 5  # HIL_STATE_QUATERNION at 50 Hz
+TRUTH_EVERY = 1  # HIL_STATE_QUATERNION with every HIL_SENSOR (250 Hz)
 DEFAULT_LINK = "tcpin:127.0.0.1:4560"
 
 
@@ -105,6 +105,10 @@ class PlantServer:
         x0 = resting_state(params, yaw=math.radians(scenario.yaw_deg)) if start_on_ground \
             else __import__("hil.offline", fromlist=["x"]).initial_state(scenario, params)
         self.sim = Simulator(self.params, x0, wind=scenario.make_wind(), dt=1.0 / PHYSICS_HZ)
+        # compile the physics now, not while a flight controller waits for the first step
+        warm = Simulator(self.params, x0.copy())
+        warm.step(np.zeros(4), 1)
+        warm.specific_force()
         home = Home(*self.params.home)
         cfg = (SensorConfig.from_dict(scenario.sensor_config) if scenario.sensor_noise
                else SensorConfig.noiseless(**scenario.sensor_config))
@@ -271,6 +275,11 @@ def main(argv: list[str] | None = None) -> int:
         scenario = load_scenario(a.scenario)
     except (ValueError, FileNotFoundError) as exc:
         print(f"hil-plant: {exc}", file=sys.stderr)
+        return 2
+    dev = a.link.split(",")[0]
+    if (dev.startswith("/") or dev.startswith("COM")) and not Path(dev).exists():
+        print(f"hil-plant: serial device {dev!r} does not exist (is the flight controller "
+              "plugged in? for a virtual pair see docs/px4.md)", file=sys.stderr)
         return 2
     try:
         link = Link(a.link, baud=a.baud, source_system=1, source_component=51,

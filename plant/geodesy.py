@@ -313,3 +313,61 @@ def pressure_altitude(pressure_pa: float) -> float:
         raise ValueError(f"pressure_pa must be positive, got {pressure_pa}")
     geopotential = _T0 / _LAPSE * (1.0 - (pressure_pa / _P0) ** (1.0 / _EXPONENT))
     return _R_EARTH * geopotential / (_R_EARTH - geopotential)
+
+
+class LocalGeodetic:
+    """Fast NED <-> geodetic conversion about a home point for the 250 Hz hot paths.
+
+    pymap3d (the field library) defines the mapping; this class expands it to second order
+    about ``home`` once, by central differences of pymap3d itself, and evaluates the quadratic.
+    The remainder is third order in the distance: below 0.1 mm within 1 km of home, below
+    10 cm within 10 km (``tests/test_geodesy_fast.py`` checks it against pymap3d). Use
+    :func:`ned_to_geodetic` / :func:`geodetic_to_ned` where exactness far away matters (GPS).
+    """
+
+    def __init__(self, home: Home, scale_m: float = 100.0) -> None:
+        self.home = home
+        h0 = np.array([home.lat_deg, home.lon_deg, home.alt_m])
+
+        def fwd(x):
+            return np.array(pymap3d.ned2geodetic(x[0], x[1], x[2], *h0, ell=_WGS84), float)
+
+        def inv(g):
+            return np.array(pymap3d.geodetic2ned(g[0], g[1], g[2], *h0, ell=_WGS84), float)
+
+        self._fj, self._fh = _quadratic(fwd, np.zeros(3), np.full(3, scale_m))
+        dg = np.array([scale_m / 111_000.0, scale_m / 111_000.0, scale_m])
+        self._ij, self._ih = _quadratic(inv, h0, dg)
+        self._h0 = h0
+
+    def to_geodetic(self, ned) -> tuple[float, float, float]:
+        """(lat deg, lon deg, alt m) of a NED point (m)."""
+        x = np.asarray(ned, float)
+        g = self._h0 + self._fj @ x + 0.5 * np.einsum("kij,i,j->k", self._fh, x, x)
+        return float(g[0]), float(g[1]), float(g[2])
+
+    def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+        """NED point (m) of a geodetic position."""
+        d = np.array([lat_deg, lon_deg, alt_m]) - self._h0
+        return self._ij @ d + 0.5 * np.einsum("kij,i,j->k", self._ih, d, d)
+
+
+def _quadratic(f, x0: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobian and Hessians (k, i, j) of ``f`` at ``x0`` by central differences."""
+    n = x0.size
+    f0 = f(x0)
+    jac = np.zeros((f0.size, n))
+    hes = np.zeros((f0.size, n, n))
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = h[i]
+        fp, fm = f(x0 + e), f(x0 - e)
+        jac[:, i] = (fp - fm) / (2 * h[i])
+        hes[:, i, i] = (fp - 2 * f0 + fm) / h[i] ** 2
+        for j in range(i + 1, n):
+            g = np.zeros(n)
+            g[j] = h[j]
+            v = (f(x0 + e + g) - f(x0 + e - g) - f(x0 - e + g) + f(x0 - e - g)) / (
+                4 * h[i] * h[j])
+            hes[:, i, j] = hes[:, j, i] = v
+    return jac, hes

@@ -43,10 +43,11 @@ SCHEMA: tuple[tuple[str, str, str, float, float], ...] = (
     ("rotor", "lift_slope", "1/rad", 1.0, 7.0),
     ("rotor", "pitch_75", "rad", 0.01, 0.6),
     ("rotor", "profile_drag", "1", 0.0, 0.1),
-    ("rotor", "inertia", "kg*m^2", 0.0, 10.0),
+    ("rotor", "inertia", "kg*m^2", 1e-5, 10.0),
     ("rotor", "wake_ratio", "1", 0.5, 2.0),
     ("rotor", "omega_max", "rad/s", 10.0, 5000.0),
     ("rotor", "motor_time_constant", "s", 0.005, 2.0),
+    ("rotor", "max_motor_torque", "N*m", 0.01, 1e4),
     ("rotor", "stator_recovery", "1", 0.0, 1.0),
     ("vanes", "area", "m^2", 1e-4, 1.0),
     ("vanes", "n_roll", "1", 1, 8),
@@ -110,6 +111,7 @@ P_JR = _idx("rotor.inertia")
 P_SIGMA = _idx("rotor.wake_ratio")
 P_WMAX = _idx("rotor.omega_max")
 P_TAU_M = _idx("rotor.motor_time_constant")
+P_TMAX = _idx("rotor.max_motor_torque")
 P_STATOR = _idx("rotor.stator_recovery")
 P_VS = _idx("vanes.area")
 P_NROLL = _idx("vanes.n_roll")
@@ -339,3 +341,19 @@ def load_params(path: str | Path | None = None) -> SaucerParams:
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{p}: not valid TOML: {exc}") from exc
     return parse_params(data, str(p))
+
+
+def markdown_table(params: SaucerParams) -> str:
+    """The parameter table (key, value, unit, source) as Markdown, for docs/model.md."""
+    rows = ["| parameter | value | unit | source |", "|---|---|---|---|"]
+    for sec, name, unit, *_ in SCHEMA:
+        key = _qualified(sec, name)
+        rows.append(f"| `{key}` | {params.values[key]:g} | {unit} | "
+                    f"{params.sources.get(key, '')} |")
+    rows.append(f"| (derived) air density | {params.rho:.4f} | kg/m^3 | ISA at the home "
+                "altitude (ambiance) |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(markdown_table(load_params()))

@@ -7,12 +7,14 @@ file is rejected naming the key::
 
     [scenario]   name, description, duration (s)
     [initial]    state = "hover" | "ground", altitude (m, hover height or take-off target),
-                 yaw_deg
+                 yaw_deg, roll_deg and pitch_deg (initial attitude, hover only)
     [perturbation]  inertia, mass, vane_effectiveness (factors), or section__name = factor
     [[wind]]     tables for plant.wind.wind_from_config (step, steady, dryden, ...)
     [sensors]    noise = true | false, seed, and any SensorConfig field
-    [control]    mode = "fly" | "attitude", estimator = "truth" | "sensors",
+    [control]    mode = "fly" | "attitude", estimator = "truth" | "sensors" | "truth_noise",
                  land_at (s, optional)
+    [truth_noise]  pos_m, vel_mps, att_deg, rate_dps: white errors on the truth fed to the
+                 law (plant/truth_noise.py), seeded by sensors.seed; for estimator = "truth_noise"
 """
 
 from __future__ import annotations
@@ -29,8 +31,11 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 _KEYS: dict[str, dict[str, type | tuple[type, ...]]] = {
     "scenario": {"name": str, "description": str, "duration": (int, float)},
-    "initial": {"state": str, "altitude": (int, float), "yaw_deg": (int, float)},
+    "initial": {"state": str, "altitude": (int, float), "yaw_deg": (int, float),
+                "roll_deg": (int, float), "pitch_deg": (int, float)},
     "control": {"mode": str, "estimator": str, "land_at": (int, float)},
+    "truth_noise": {"pos_m": (int, float), "vel_mps": (int, float), "att_deg": (int, float),
+                    "rate_dps": (int, float)},
 }
 
 
@@ -48,6 +53,8 @@ class Scenario:
     initial_state: str = "hover"
     altitude: float = 3.0
     yaw_deg: float = 0.0
+    roll_deg: float = 0.0
+    pitch_deg: float = 0.0
     perturbation: dict[str, float] = field(default_factory=dict)
     wind: list[dict[str, Any]] = field(default_factory=list)
     sensor_noise: bool = False
@@ -56,6 +63,7 @@ class Scenario:
     mode: str = "fly"
     estimator: str = "truth"
     land_at: float | None = None
+    truth_noise: dict[str, float] = field(default_factory=dict)
     source_file: str = ""
 
     def make_wind(self):
@@ -120,6 +128,11 @@ def parse_scenario(doc: dict[str, Any], source: str = "<dict>") -> Scenario:
                             f"got {state!r}")
     altitude = _number("initial.altitude", ini.get("altitude", 3.0), 0.5, 500.0)
     yaw = _number("initial.yaw_deg", ini.get("yaw_deg", 0.0), -360.0, 360.0)
+    roll = _number("initial.roll_deg", ini.get("roll_deg", 0.0), -45.0, 45.0)
+    pitch = _number("initial.pitch_deg", ini.get("pitch_deg", 0.0), -45.0, 45.0)
+    if state == "ground" and (roll or pitch):
+        raise ScenarioError("scenario keys 'initial.roll_deg' and 'initial.pitch_deg' apply to "
+                            "a hover start only")
     pert = doc.get("perturbation", {})
     if not isinstance(pert, dict):
         raise ScenarioError("scenario section 'perturbation' must be a table")
@@ -154,16 +167,20 @@ def parse_scenario(doc: dict[str, Any], source: str = "<dict>") -> Scenario:
         raise ScenarioError(f"scenario key 'control.mode' must be 'fly' or 'attitude', "
                             f"got {mode!r}")
     est = ctl.get("estimator", "truth")
-    if est not in ("truth", "sensors"):
-        raise ScenarioError(f"scenario key 'control.estimator' must be 'truth' or 'sensors', "
-                            f"got {est!r}")
+    if est not in ("truth", "sensors", "truth_noise"):
+        raise ScenarioError(f"scenario key 'control.estimator' must be 'truth', 'sensors' or "
+                            f"'truth_noise', got {est!r}")
+    tn = {k: _number(f"truth_noise.{k}", v, 0.0, 100.0)
+          for k, v in doc.get("truth_noise", {}).items()}
     land_at = ctl.get("land_at")
     if land_at is not None:
         land_at = _number("control.land_at", land_at, 0.0, duration)
     s = Scenario(name=sc["name"], duration=duration, description=sc.get("description", ""),
-                 initial_state=state, altitude=altitude, yaw_deg=yaw, perturbation=pert,
+                 initial_state=state, altitude=altitude, yaw_deg=yaw, roll_deg=roll,
+                 pitch_deg=pitch, perturbation=pert,
                  wind=list(wind), sensor_noise=noise, sensor_seed=seed, sensor_config=sens,
-                 mode=mode, estimator=est, land_at=land_at, source_file=source)
+                 mode=mode, estimator=est, land_at=land_at, truth_noise=tn,
+                 source_file=source)
     return s
 
 

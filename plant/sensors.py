@@ -24,6 +24,7 @@ import numpy as np
 from plant.frames import quat_to_dcm
 from plant.geodesy import (
     Home,
+    LocalGeodetic,
     isa_troposphere,
     magnetic_field_ned,
     ned_to_geodetic,
@@ -254,6 +255,7 @@ class SensorSuite:
         self.seed = int(seed)
         self.decimal_year = decimal_year
         self.mag_ned = magnetic_field_ned(home, decimal_year)  # gauss
+        self._local = LocalGeodetic(home)  # fast path for truth at 250 Hz
         self._mag_ned = tuple(self.mag_ned.tolist())
         imu_seq, gps_seq = np.random.SeedSequence(self.seed).spawn(2)
         self._imu_rng = np.random.default_rng(imu_seq)
@@ -488,7 +490,8 @@ class SensorSuite:
         Returns
         -------
         TruthSample
-            With geodetic position (deg, deg, m) from pymap3d and true airspeed (m/s).
+            With geodetic position (deg, deg, m) from :class:`plant.geodesy.LocalGeodetic` (pymap3d
+            to second order about home) and true airspeed (m/s).
 
         Raises
         ------
@@ -502,7 +505,7 @@ class SensorSuite:
         vel = _vec("vel_ned", vel_ned, 3).copy()
         force = _vec("specific_force_body", specific_force_body, 3).copy()
         wind = _vec("wind_ned", wind_ned, 3)
-        lat, lon, alt = ned_to_geodetic(self.home, pos)
+        lat, lon, alt = self._local.to_geodetic(pos)
         return TruthSample(
             time_s=t,
             quat=q,

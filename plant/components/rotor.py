@@ -25,6 +25,7 @@ from plant.params import (
     P_AREA,
     P_CD0,
     P_CHORD,
+    P_JR,
     P_NB,
     P_R,
     P_RHO,
@@ -32,6 +33,7 @@ from plant.params import (
     P_STATOR,
     P_TAU_M,
     P_THETA,
+    P_TMAX,
     P_WMAX,
 )
 
@@ -86,6 +88,8 @@ def rotor_reaction_torque(torque, p):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def motor_lag(omega, throttle, p):
-    """Rotor acceleration (rad/s^2) of the first-order engine/rotor lag to the throttle 0..1."""
+    """Rotor acceleration (rad/s^2): first-order engine/rotor lag to the throttle 0..1, limited
+    by the motor's torque over the rotor inertia (a power-limited spin-up)."""
     t = min(1.0, max(0.0, throttle))
-    return (t * p[P_WMAX] - omega) / p[P_TAU_M]
+    lim = p[P_TMAX] / p[P_JR]
+    return min(lim, max(-lim, (t * p[P_WMAX] - omega) / p[P_TAU_M]))

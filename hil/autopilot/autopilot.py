@@ -1,0 +1,323 @@
+"""The autopilot's MAVLink side: ground-station links, commands, parameters, streams.
+
+:class:`Autopilot` is what ``hil-fc`` drives: it is told the vehicle's state (sim time,
+estimate, sensor health, last actuator command) and, on each :meth:`Autopilot.step`, reads every
+ground-station link, answers commands and parameter requests on the link they came from, runs
+the state machine's automatic transitions and sends the telemetry streams that are due.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hil.autopilot import heartbeat as hb
+from hil.autopilot import telemetry as tm
+from hil.autopilot.commands import CommandContext, handle_command
+from hil.autopilot.params import ParamProtocol, ParamRegistry, default_registry
+from hil.autopilot.state_machine import FlightState, FlightStateMachine, Status, Transition
+from hil.link import Link
+from hil.wire import ActuatorCommand, mavlink2
+from plant.geodesy import Home, geodetic_to_ned, ned_to_geodetic
+
+__all__ = ["Autopilot", "DEFAULT_GCS_URLS", "Estimate"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_GCS_URLS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
+SYSID, COMPID = 1, 1
+M = mavlink2
+
+
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    """State estimate handed to the control law and telemetry.
+
+    pos_ned: position about the origin (m); vel_ned (m/s); quat: body-to-NED (w, x, y, z);
+    rates: body rates FRD (rad/s); time_s: time of validity (s).
+    """
+
+    time_s: float
+    pos_ned: np.ndarray
+    vel_ned: np.ndarray
+    quat: np.ndarray
+    rates: np.ndarray
+
+
+@dataclass
+class GcsLink:
+    """One ground-station link and its stream rates."""
+
+    link: Link
+    streams: tm.StreamScheduler = field(default_factory=tm.StreamScheduler)
+
+
+class Autopilot:
+    """PX4-like MAVLink autopilot (system 1, component 1) towards ground stations.
+
+    Parameters
+    ----------
+    gcs_urls : sequence of str
+        pymavlink connection strings, one link each (default: UDP 14550 and 14540 on 127.0.0.1).
+    params : ParamRegistry, optional
+        Registry to serve (default :func:`default_registry`); the control law adds its tunables.
+    health : SensorHealth, optional
+        Sensor freshness tracker, fed by the flight controller.
+    """
+
+    def __init__(
+        self,
+        gcs_urls: tuple[str, ...] | list[str] = DEFAULT_GCS_URLS,
+        params: ParamRegistry | None = None,
+        health: tm.SensorHealth | None = None,
+    ) -> None:
+        self.params = params or default_registry()
+        self.param_protocol = ParamProtocol(self.params, tm.statustext)
+        self.health = health or tm.SensorHealth()
+        self.sm = FlightStateMachine(self.params, on_transition=self._on_transition)
+        self.links = [
+            GcsLink(
+                Link(url, source_system=SYSID, source_component=COMPID, name=f"gcs {url}",
+                     accept_sysid=lambda s: s != SYSID, timeout_s=2.0)
+            )
+            for url in gcs_urls
+        ]  # fmt: skip
+        self.sim_time_s = 0.0
+        self.estimate: Estimate | None = None
+        self.estimator_ok = False
+        self.origin: Home | None = None
+        self.home: Home | None = None
+        self.home_ned: np.ndarray | None = None
+        self.last_gps: Any = None
+        self.actuator: ActuatorCommand | None = None
+        self.attitude_setpoint: tuple[float, float, float] | None = None  # from the law (rad)
+        self._last_gcs_rx: float | None = None  # wall clock
+        self.counts = {"commands": 0, "acks_not_accepted": 0, "not_for_us": 0, "params": 0}
+
+    # ------------------------------------------------------------------ inputs from the FC
+
+    def set_origin(self, origin: Home) -> None:
+        """Set the local NED origin (first GPS fix, or truth)."""
+        if self.origin is None:
+            log.info("origin %.7f %.7f %.2f m", origin.lat_deg, origin.lon_deg, origin.alt_m)
+        self.origin = origin
+
+    def update_vehicle(
+        self,
+        sim_time_s: float,
+        estimate: Estimate | None,
+        estimator_ok: bool,
+        actuator: ActuatorCommand | None = None,
+    ) -> None:
+        """Latest state of the vehicle (called by the FC at every control step)."""
+        self.sim_time_s = sim_time_s
+        self.estimate = estimate
+        self.estimator_ok = estimator_ok and estimate is not None
+        if actuator is not None:
+            self.actuator = actuator
+        if self.home_ned is None and self.estimator_ok and self.origin is not None:
+            self._set_home(np.array(estimate.pos_ned, dtype=float))
+
+    def note_gps(self, hil_gps: Any) -> None:
+        """Keep the last HIL_GPS for GPS_RAW_INT."""
+        self.last_gps = hil_gps
+
+    def ready(self, now: float | None = None) -> bool:
+        """Pre-arm checks: sensors fresh and estimator healthy."""
+        return self.estimator_ok and self.health.all_ok(now)
+
+    def gcs_silence_s(self, now: float | None = None) -> float | None:
+        """Seconds since any ground station was heard (None if none ever was)."""
+        if self._last_gcs_rx is None:
+            return None
+        return (time.monotonic() if now is None else now) - self._last_gcs_rx
+
+    def status(self, now: float | None = None) -> Status:
+        """The state machine's view of the vehicle now."""
+        e = self.estimate
+        return Status(
+            time_s=self.sim_time_s,
+            pos_ned=None if e is None else e.pos_ned,
+            vel_ned=None if e is None else e.vel_ned,
+            yaw=0.0 if e is None else tm.yaw_of(e.quat),
+            ready=self.ready(now),
+            gcs_silence_s=self.gcs_silence_s(now),
+        )
+
+    # ------------------------------------------------------------------ the loop
+
+    def update_state_machine(self, now: float | None = None) -> None:
+        """Automatic transitions (call once per control step, before asking for the target)."""
+        self.sm.update(self.status(now))
+
+    def step(self, now: float | None = None) -> None:
+        """Serve every ground-station link: incoming messages, then due streams."""
+        now = time.monotonic() if now is None else now
+        for gl in self.links:
+            try:
+                for msg in gl.link.poll(0.0):
+                    self._last_gcs_rx = now
+                    self._handle(gl, msg, now)
+            except Exception:  # noqa: BLE001 - never let one bad message stop the autopilot
+                log.exception("%s: message handling failed", gl.link.name)
+            for msg_id in gl.streams.due(now):
+                out = self.build(msg_id, now)
+                if out is not None and out is not NotImplemented:
+                    gl.link.send(out)
+
+    def close(self) -> None:
+        """Close every ground-station link."""
+        for gl in self.links:
+            gl.link.close()
+
+    def broadcast(self, msg: Any) -> None:
+        """Send one message on every ground-station link."""
+        for gl in self.links:
+            gl.link.send(msg)
+
+    def statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT to every ground station."""
+        self.broadcast(tm.statustext(severity, text))
+
+    # ------------------------------------------------------------------ incoming
+
+    @staticmethod
+    def _for_us(msg: Any) -> bool:
+        return msg.target_system in (0, SYSID) and msg.target_component in (0, COMPID)
+
+    def _handle(self, gl: GcsLink, msg: Any, now: float) -> None:
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if not self._for_us(msg):
+                self.counts["not_for_us"] += 1
+                return
+            self.counts["commands"] += 1
+            ctx = CommandContext(
+                sm=self.sm,
+                status=self.status(now),
+                streams=gl.streams,
+                build=lambda msg_id: self.build(msg_id, now),
+                to_ned=self._to_ned,
+                home_alt_m=None if self.home is None else self.home.alt_m,
+            )
+            reply = handle_command(ctx, msg)
+            ack = M.MAVLink_command_ack_message(
+                msg.command, reply.result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+            gl.link.send(ack)
+            for extra in reply.after or []:
+                gl.link.send(extra)
+            if reply.result != M.MAV_RESULT_ACCEPTED:
+                self.counts["acks_not_accepted"] += 1
+                log.warning("command %d refused (%d): %s", msg.command, reply.result, reply.reason)
+                if reply.reason and msg.command not in (
+                    M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                ):  # fmt: skip
+                    gl.link.send(tm.statustext(M.MAV_SEVERITY_WARNING, reply.reason))
+            else:
+                log.info("command %d accepted %s", msg.command, reply.reason)
+        elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            if not self._for_us(msg):
+                self.counts["not_for_us"] += 1
+                return
+            self.counts["params"] += 1
+            answers = self.param_protocol.handle(msg)
+            if kind == "PARAM_SET":
+                for gl_other in self.links:  # a change is announced to every ground station
+                    for out in answers:
+                        gl_other.link.send(out)
+            else:
+                for out in answers:
+                    gl.link.send(out)
+
+    def _to_ned(self, lat: float, lon: float) -> tuple[float, float] | None:
+        if self.origin is None:
+            return None
+        alt = self.origin.alt_m
+        n, e, _ = geodetic_to_ned(self.origin, lat, lon, alt)
+        return float(n), float(e)
+
+    # ------------------------------------------------------------------ outgoing
+
+    def _set_home(self, home_ned: np.ndarray) -> None:
+        self.home_ned = home_ned
+        lat, lon, alt = ned_to_geodetic(self.origin, home_ned)
+        self.home = Home(lat, lon, alt)
+        log.info("home %.7f %.7f %.2f m", lat, lon, alt)
+        msg = self.build(M.MAVLINK_MSG_ID_HOME_POSITION)
+        if msg is not None:
+            self.broadcast(msg)
+
+    def _on_transition(self, tr: Transition) -> None:
+        if tr.new is FlightState.ARMED and self.origin is not None:
+            self._set_home(np.array(self.sm.home_ned, dtype=float))
+        severity = M.MAV_SEVERITY_CRITICAL if "failsafe" in tr.reason else M.MAV_SEVERITY_INFO
+        self.statustext(severity, f"{tr.new.value}: {tr.reason}")
+
+    def build(self, msg_id: int, now: float | None = None) -> Any:
+        """The message ``msg_id`` now: a message, None if there is no data for it yet, or
+        NotImplemented if this autopilot never sends it."""
+        time_boot_ms = int(self.sim_time_s * 1000.0) & 0xFFFFFFFF
+        e = self.estimate
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return hb.heartbeat(self.sm.state, self.ready(now), self.sm.failsafe)
+        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+            return tm.sys_status(self.health.healthy_bits(now), self.ready(now))
+        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return tm.extended_sys_state(self.sm.landed_state)
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return tm.autopilot_version()
+        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            if self.home is None:
+                return None
+            return tm.home_position(self.home, self.home_ned, int(self.sim_time_s * 1e6))
+        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+            return None if self.last_gps is None else tm.gps_raw_int(self.last_gps)
+        if msg_id == M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
+            return tm.servo_output_raw(int(self.sim_time_s * 1e6), self.actuator)
+        if msg_id not in tm.DEFAULT_RATES_HZ:
+            return NotImplemented
+        if msg_id == M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
+            target = self.sm.target()
+            if target is None:
+                return None
+            return tm.position_target_local_ned(time_boot_ms, target.pos_ned, target.yaw)
+        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE_TARGET:
+            if self.attitude_setpoint is None or self.sm.target() is None:
+                return None
+            throttle = self.actuator.throttle if self.actuator is not None else 0.0
+            return tm.attitude_target(time_boot_ms, self.attitude_setpoint, throttle)
+        if e is None or not self.estimator_ok:
+            return None
+        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            return tm.attitude(time_boot_ms, e.quat, e.rates)
+        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            return tm.attitude_quaternion(time_boot_ms, e.quat, e.rates)
+        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return tm.local_position_ned(time_boot_ms, e.pos_ned, e.vel_ned)
+        if self.origin is None:
+            return None
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            home_alt = self.home.alt_m if self.home is not None else self.origin.alt_m
+            return tm.global_position_int(
+                time_boot_ms, self.origin, e.pos_ned, e.vel_ned, e.quat, home_alt
+            )
+        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            alt = self.origin.alt_m - float(e.pos_ned[2])
+            throttle = self.actuator.throttle if self.actuator is not None else 0.0
+            return tm.vfr_hud(alt, e.vel_ned, e.quat, throttle)
+        return NotImplemented
+
+    def log_counters(self) -> None:
+        """Log the links' counters and the autopilot's own."""
+        for gl in self.links:
+            gl.link.log_counters()
+        log.info(
+            "autopilot: state=%s %s", self.sm.state.value,
+            " ".join(f"{k}={v}" for k, v in self.counts.items()),
+        )  # fmt: skip
+

@@ -1,0 +1,219 @@
+"""COMMAND_LONG / COMMAND_INT handling: every command addressed to us gets a COMMAND_ACK.
+
+==================================  ===============================================================
+command                             answer
+==================================  ===============================================================
+400 COMPONENT_ARM_DISARM            param1 1 arm / 0 disarm, param2 21196 forces a disarm in air
+22  NAV_TAKEOFF                     param7 altitude MSL (NaN: MIS_TAKEOFF_ALT above home),
+                                    param5/6 lat/lon (NaN or 0: here); COMMAND_INT: frame 0/5 MSL,
+                                    3/6 above home
+21  NAV_LAND                        param5/6 lat/lon (NaN or 0: here)
+17  NAV_LOITER_UNLIM                hold
+176 DO_SET_MODE                     param1 with bit 1 (custom), PX4 AUTO: LOITER hold,
+                                    TAKEOFF, LAND; any other mode DENIED
+511 SET_MESSAGE_INTERVAL            param1 message id, param2 interval us (-1 off, 0 default),
+                                    on the link the request came from
+510 GET_MESSAGE_INTERVAL            MESSAGE_INTERVAL
+512 REQUEST_MESSAGE                 param1 message id (streams, HOME_POSITION, AUTOPILOT_VERSION)
+520 REQUEST_AUTOPILOT_CAPABILITIES  AUTOPILOT_VERSION
+410 GET_HOME_POSITION               HOME_POSITION
+anything else                       UNSUPPORTED
+==================================  ===============================================================
+
+State-dependent refusals come from the state machine (DENIED / TEMPORARILY_REJECTED with a
+reason, also sent as STATUSTEXT).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from hil.autopilot.heartbeat import Px4AutoMode, Px4MainMode
+from hil.autopilot.state_machine import (
+    ACCEPTED,
+    DENIED,
+    TEMPORARILY_REJECTED,
+    FlightStateMachine,
+    Outcome,
+    Status,
+)
+from hil.autopilot.telemetry import StreamScheduler
+from hil.wire import mavlink2
+
+__all__ = ["CommandContext", "handle_command"]
+
+log = logging.getLogger(__name__)
+
+UNSUPPORTED = mavlink2.MAV_RESULT_UNSUPPORTED
+FORCE_DISARM_MAGIC = 21196
+
+C = mavlink2
+RELATIVE_FRAMES = (C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+MSL_FRAMES = (C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT)
+
+
+@dataclass
+class CommandContext:
+    """What a command may use: the state machine and the vehicle's status now, the requesting
+    link's streams, a message builder (``build(msg_id) -> msg | None``), the geodetic helpers
+    ``to_ned(lat, lon) -> (n, e) | None`` and the home altitude MSL (m, None before home)."""
+
+    sm: FlightStateMachine
+    status: Status
+    streams: StreamScheduler
+    build: Callable[[int], Any]
+    to_ned: Callable[[float, float], tuple[float, float] | None]
+    home_alt_m: float | None
+
+
+@dataclass
+class CommandReply:
+    """COMMAND_ACK result and reason, and messages to send after the ACK."""
+
+    result: int
+    reason: str = ""
+    after: list[Any] | None = None
+
+
+def _params(msg: Any) -> tuple[list[float], int | None, float | None, float | None]:
+    """(param1..7, frame, lat, lon) with lat/lon in degrees (None if not given)."""
+    if msg.get_type() == "COMMAND_INT":
+        p = [msg.param1, msg.param2, msg.param3, msg.param4, math.nan, math.nan, msg.z]
+        lat = msg.x * 1e-7 if msg.x not in (0, 0x7FFFFFFF) else None
+        lon = msg.y * 1e-7 if msg.y not in (0, 0x7FFFFFFF) else None
+        return p, msg.frame, lat, lon
+    p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+    lat = p[4] if math.isfinite(p[4]) and p[4] != 0.0 else None
+    lon = p[5] if math.isfinite(p[5]) and p[5] != 0.0 else None
+    return p, None, lat, lon
+
+
+def _north_east(ctx: CommandContext, lat: float | None, lon: float | None):
+    if lat is None or lon is None:
+        return None, None
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        return None, "latitude/longitude out of range"
+    ne = ctx.to_ned(lat, lon)
+    if ne is None:
+        return None, "no position reference yet"
+    return ne, None
+
+
+def _from_outcome(o: Outcome) -> CommandReply:
+    return CommandReply(o.result, o.reason)
+
+
+def _takeoff(ctx: CommandContext, msg: Any) -> CommandReply:
+    p, frame, lat, lon = _params(msg)
+    alt = p[6]
+    rel: float | None = None
+    if math.isfinite(alt):
+        if frame is not None and frame in RELATIVE_FRAMES:
+            rel = alt
+        elif frame is None or frame in MSL_FRAMES:
+            if ctx.home_alt_m is None:
+                return CommandReply(TEMPORARILY_REJECTED, "no home yet")
+            rel = alt - ctx.home_alt_m
+        else:
+            return CommandReply(DENIED, f"frame {frame} not supported for take-off")
+    ne, err = _north_east(ctx, lat, lon)
+    if err:
+        return CommandReply(DENIED, err)
+    if ctx.status.pos_ned is None:
+        return CommandReply(TEMPORARILY_REJECTED, "no position estimate")
+    return _from_outcome(ctx.sm.takeoff(ctx.status, rel, ne))
+
+
+def _land(ctx: CommandContext, msg: Any) -> CommandReply:
+    _, _, lat, lon = _params(msg)
+    ne, err = _north_east(ctx, lat, lon)
+    if err:
+        return CommandReply(DENIED, err)
+    if ctx.status.pos_ned is None and ctx.sm.state.in_air:
+        return CommandReply(TEMPORARILY_REJECTED, "no position estimate")
+    return _from_outcome(ctx.sm.land(ctx.status, ne))
+
+
+def _arm_disarm(ctx: CommandContext, msg: Any) -> CommandReply:
+    p, *_ = _params(msg)
+    if p[0] == 1.0:
+        return _from_outcome(ctx.sm.arm(ctx.status))
+    if p[0] == 0.0:
+        return _from_outcome(ctx.sm.disarm(ctx.status, force=p[1] == FORCE_DISARM_MAGIC))
+    return CommandReply(DENIED, f"param1 {p[0]} is neither 0 nor 1")
+
+
+def _set_mode(ctx: CommandContext, msg: Any) -> CommandReply:
+    p, *_ = _params(msg)
+    if not all(math.isfinite(v) for v in p[:3]):
+        return CommandReply(DENIED, "mode not finite")
+    if not int(p[0]) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return CommandReply(DENIED, "only PX4 custom modes are supported")
+    main, sub = int(p[1]), int(p[2])
+    if main == Px4MainMode.AUTO and sub in (Px4AutoMode.LOITER, Px4AutoMode.READY):
+        return _from_outcome(ctx.sm.hold(ctx.status))
+    if main == Px4MainMode.AUTO and sub == Px4AutoMode.TAKEOFF:
+        if ctx.status.pos_ned is None:
+            return CommandReply(TEMPORARILY_REJECTED, "no position estimate")
+        return _from_outcome(ctx.sm.takeoff(ctx.status))
+    if main == Px4MainMode.AUTO and sub == Px4AutoMode.LAND:
+        return _from_outcome(ctx.sm.land(ctx.status))
+    return CommandReply(DENIED, f"mode main {main} sub {sub} not supported")
+
+
+def _request_message(ctx: CommandContext, msg_id: float) -> CommandReply:
+    if not math.isfinite(msg_id) or msg_id < 0:
+        return CommandReply(DENIED, "bad message id")
+    out = ctx.build(int(msg_id))
+    if out is NotImplemented:
+        return CommandReply(UNSUPPORTED, f"message {int(msg_id)} not available")
+    if out is None:
+        return CommandReply(TEMPORARILY_REJECTED, f"message {int(msg_id)} has no data yet")
+    return CommandReply(ACCEPTED, after=[out])
+
+
+def _message_interval(ctx: CommandContext, msg: Any, get: bool) -> CommandReply:
+    p, *_ = _params(msg)
+    if not math.isfinite(p[0]):
+        return CommandReply(DENIED, "bad message id")
+    msg_id = int(p[0])
+    if not get and not ctx.streams.set_interval(msg_id, p[1]):
+        return CommandReply(DENIED, f"message {msg_id} cannot be streamed at {p[1]} us")
+    if get and not ctx.streams.supported(msg_id):
+        return CommandReply(DENIED, f"message {msg_id} is not streamed")
+    reply = mavlink2.MAVLink_message_interval_message(msg_id, ctx.streams.interval_us(msg_id))
+    return CommandReply(ACCEPTED, after=[reply] if get else [])
+
+
+def handle_command(ctx: CommandContext, msg: Any) -> CommandReply:
+    """Execute one COMMAND_LONG or COMMAND_INT addressed to us; never raises."""
+    cmd = msg.command
+    try:
+        if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
+            return _arm_disarm(ctx, msg)
+        if cmd == C.MAV_CMD_NAV_TAKEOFF:
+            return _takeoff(ctx, msg)
+        if cmd == C.MAV_CMD_NAV_LAND:
+            return _land(ctx, msg)
+        if cmd == C.MAV_CMD_NAV_LOITER_UNLIM:
+            return _from_outcome(ctx.sm.hold(ctx.status))
+        if cmd == C.MAV_CMD_DO_SET_MODE:
+            return _set_mode(ctx, msg)
+        if cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return _message_interval(ctx, msg, get=False)
+        if cmd == C.MAV_CMD_GET_MESSAGE_INTERVAL:
+            return _message_interval(ctx, msg, get=True)
+        if cmd == C.MAV_CMD_REQUEST_MESSAGE:
+            return _request_message(ctx, _params(msg)[0][0])
+        if cmd == C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return _request_message(ctx, C.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        if cmd == C.MAV_CMD_GET_HOME_POSITION:
+            return _request_message(ctx, C.MAVLINK_MSG_ID_HOME_POSITION)
+    except Exception as exc:  # noqa: BLE001 - a bad command must not take the autopilot down
+        log.exception("command %s failed", cmd)
+        return CommandReply(mavlink2.MAV_RESULT_FAILED, f"internal error: {exc}")
+    return CommandReply(UNSUPPORTED, f"command {cmd} not supported")

@@ -1,0 +1,206 @@
+"""Parameters: a registry of REAL32 values with ranges, and the MAVLink parameter protocol.
+
+The flight controller's own parameters are registered by :func:`default_registry`; the control
+law registers its tunables the same way (``registry.register(Tunable(...), on_change=...)``).
+A value is checked before it is taken: out of range, not finite, or of another type than REAL32
+is refused, the old value is echoed in PARAM_VALUE and a STATUSTEXT says why.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+from hil.wire import mavlink2
+
+__all__ = ["ParamRegistry", "ParamProtocol", "Tunable", "default_registry"]
+
+log = logging.getLogger(__name__)
+
+REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
+MAX_ID_LEN = 16
+
+
+@dataclass(frozen=True, slots=True)
+class Tunable:
+    """A REAL32 parameter: name (at most 16 characters), default, inclusive range, description
+    with units."""
+
+    name: str
+    default: float
+    minimum: float
+    maximum: float
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.name or len(self.name) > MAX_ID_LEN or not self.name.isascii():
+            raise ValueError(f"parameter name {self.name!r} must be 1..16 ASCII characters")
+        if not self.minimum <= self.default <= self.maximum:
+            raise ValueError(f"{self.name}: default {self.default} outside range")
+
+
+class ParamRegistry:
+    """Named REAL32 values with ranges; ``set`` checks before taking a value."""
+
+    def __init__(self) -> None:
+        self._params: dict[str, Tunable] = {}
+        self._values: dict[str, float] = {}
+        self._callbacks: dict[str, Callable[[str, float], None]] = {}
+
+    def register(
+        self, tunable: Tunable, on_change: Callable[[str, float], None] | None = None
+    ) -> None:
+        """Add a parameter (its value starts at the default); ``on_change(name, value)`` is called
+        after each accepted change.
+
+        Raises
+        ------
+        ValueError
+            If the name is already registered.
+        """
+        if tunable.name in self._params:
+            raise ValueError(f"parameter {tunable.name} already registered")
+        self._params[tunable.name] = tunable
+        self._values[tunable.name] = float(tunable.default)
+        if on_change is not None:
+            self._callbacks[tunable.name] = on_change
+
+    def register_all(
+        self, tunables: Iterable[Tunable], on_change: Callable[[str, float], None] | None = None
+    ) -> None:
+        """Register several parameters with the same callback."""
+        for t in tunables:
+            self.register(t, on_change)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._params
+
+    def __len__(self) -> int:
+        return len(self._params)
+
+    def names(self) -> list[str]:
+        """Names in registration order (their PARAM_VALUE index)."""
+        return list(self._params)
+
+    def get(self, name: str) -> float:
+        """Current value. Raises KeyError for an unknown name."""
+        return self._values[name]
+
+    def spec(self, name: str) -> Tunable:
+        """The registered Tunable. Raises KeyError for an unknown name."""
+        return self._params[name]
+
+    def index(self, name: str) -> int:
+        """PARAM_VALUE index of a name."""
+        return self.names().index(name)
+
+    def check(self, name: str, value: float) -> str | None:
+        """Reason why ``value`` cannot be taken for ``name``, or None."""
+        spec = self._params.get(name)
+        if spec is None:
+            return f"unknown parameter {name}"
+        if not math.isfinite(value):
+            return f"{name}: value {value} not finite"
+        if not spec.minimum <= value <= spec.maximum:
+            return f"{name}: {value:g} outside [{spec.minimum:g}, {spec.maximum:g}]"
+        return None
+
+    def set(self, name: str, value: float) -> str | None:
+        """Take ``value`` if valid; returns None on success, else the refusal reason."""
+        reason = self.check(name, value)
+        if reason is not None:
+            return reason
+        self._values[name] = float(value)
+        callback = self._callbacks.get(name)
+        if callback is not None:
+            callback(name, float(value))
+        return None
+
+
+def default_registry() -> ParamRegistry:
+    """The flight controller's own parameters (PX4 names where PX4 has the same meaning)."""
+    reg = ParamRegistry()
+    reg.register_all(
+        [
+            Tunable("MIS_TAKEOFF_ALT", 2.5, 0.5, 50.0, "take-off altitude above home (m)"),
+            Tunable("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "ground link silence before failsafe (s)"),
+            Tunable(
+                "COM_DLL_HOLD_T", 5.0, 0.0, 300.0,
+                "saucer: hold time after link loss before landing (s)",
+            ),
+            Tunable("COM_DISARM_LAND", 2.0, 0.0, 20.0, "auto-disarm delay after touchdown (s)"),
+            Tunable("COM_DISARM_PRFLT", 10.0, 0.0, 300.0, "auto-disarm if no take-off (s), 0 off"),
+            Tunable("MPC_TKO_SPEED", 1.5, 0.2, 5.0, "take-off climb rate (m/s)"),
+            Tunable("MPC_LAND_SPEED", 0.7, 0.2, 3.0, "landing descent rate (m/s)"),
+            Tunable("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "maximum climb rate in hold (m/s)"),
+            Tunable("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "maximum descent rate in hold (m/s)"),
+        ]
+    )  # fmt: skip
+    return reg
+
+
+def _decode_id(raw: object) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+    return str(raw)
+
+
+class ParamProtocol:
+    """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET over a registry.
+
+    ``handle(msg)`` returns the messages to send back (PARAM_VALUE, STATUSTEXT) on the link the
+    request came from; an unknown parameter is answered with a STATUSTEXT only (a PARAM_VALUE
+    would name a parameter that does not exist).
+    """
+
+    def __init__(self, registry: ParamRegistry, statustext: Callable[[int, str], object]) -> None:
+        self.registry = registry
+        self._statustext = statustext
+
+    def param_value(self, name: str) -> mavlink2.MAVLink_param_value_message:
+        """PARAM_VALUE of one parameter."""
+        return mavlink2.MAVLink_param_value_message(
+            name.encode("ascii"),
+            self.registry.get(name),
+            REAL32,
+            len(self.registry),
+            self.registry.index(name),
+        )
+
+    def handle(self, msg: object) -> list[object]:
+        """Answer one parameter message; other messages give an empty list."""
+        kind = msg.get_type()
+        if kind == "PARAM_REQUEST_LIST":
+            return [self.param_value(n) for n in self.registry.names()]
+        if kind == "PARAM_REQUEST_READ":
+            name = _decode_id(msg.param_id)
+            if msg.param_index >= 0:
+                names = self.registry.names()
+                if msg.param_index >= len(names):
+                    return [self._warn(f"param index {msg.param_index} out of range")]
+                name = names[msg.param_index]
+            if name not in self.registry:
+                return [self._warn(f"unknown parameter {name}")]
+            return [self.param_value(name)]
+        if kind == "PARAM_SET":
+            name = _decode_id(msg.param_id)
+            if name not in self.registry:
+                return [self._warn(f"unknown parameter {name}")]
+            if msg.param_type != REAL32:
+                return [
+                    self.param_value(name),
+                    self._warn(f"{name}: type {msg.param_type} refused, REAL32 expected"),
+                ]
+            old = self.registry.get(name)
+            reason = self.registry.set(name, float(msg.param_value))
+            if reason is not None:
+                log.warning("PARAM_SET refused: %s", reason)
+                return [self.param_value(name), self._warn(f"refused: {reason}")]
+            log.info("param %s: %g -> %g", name, old, self.registry.get(name))
+            return [self.param_value(name)]
+        return []
+
+    def _warn(self, text: str) -> object:
+        return self._statustext(mavlink2.MAV_SEVERITY_WARNING, text)

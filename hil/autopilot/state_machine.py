@@ -1,0 +1,337 @@
+"""Flight state machine of the saucer: pure (no sockets, no clocks), driven by its caller.
+
+::
+
+    DISARMED --arm--> ARMED --takeoff--> TAKING_OFF --at altitude--> HOVER --land--> LANDING
+       ^                |  \\__land__________________________________________________/   |
+       |                |                                                          touchdown
+       +--auto-disarm---+------------------- LANDED <-----------------------------------+
+
+* Arming needs a healthy estimator and sensors (``Status.ready``), else TEMPORARILY_REJECTED.
+* MAVSDK never sends a disarm after landing: LANDED disarms by itself after COM_DISARM_LAND;
+  ARMED without a take-off disarms after COM_DISARM_PRFLT (0 = never).
+* Ground-link loss for COM_DL_LOSS_T while flying: hold at the current point, then land after
+  COM_DLL_HOLD_T more seconds unless the link returns first (the vehicle then keeps holding).
+* Estimator failure while flying: land.
+* A command that does not fit the state is refused with a MAV_RESULT and a reason, never
+  dropped: DENIED when it cannot apply in this state, TEMPORARILY_REJECTED when it will once
+  the estimator is ready.
+
+Times are the caller's clock in s (simulation time in HIL); positions NED in m.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Protocol
+
+import numpy as np
+
+from hil.wire import mavlink2
+
+__all__ = ["FlightState", "FlightStateMachine", "Outcome", "Status", "Target"]
+
+log = logging.getLogger(__name__)
+
+ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
+DENIED = mavlink2.MAV_RESULT_DENIED
+TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+
+TAKEOFF_TOLERANCE_M = 0.15  # take-off is done within this of the target altitude
+TOUCHDOWN_ALT_M = 0.5  # below this above home ...
+TOUCHDOWN_SPEED = 0.25  # ... and slower than this vertically (m/s) ...
+TOUCHDOWN_TIME_S = 1.0  # ... for this long: landed
+LAND_TARGET_BELOW_M = 1.0  # landing target under the ground, so the descent ends on contact
+MAX_TARGET_DISTANCE_M = 1000.0  # a take-off or land point farther than this is refused
+
+
+class FlightState(Enum):
+    """Where the flight is."""
+
+    DISARMED = "disarmed"
+    ARMED = "armed"  # on the ground, motors allowed, waiting for a take-off
+    TAKING_OFF = "taking_off"
+    HOVER = "hover"  # holding a point
+    LANDING = "landing"
+    LANDED = "landed"  # touched down, armed, disarming soon
+
+    @property
+    def in_air(self) -> bool:
+        return self in (FlightState.TAKING_OFF, FlightState.HOVER, FlightState.LANDING)
+
+
+class Params(Protocol):
+    def get(self, name: str) -> float: ...
+
+
+@dataclass(frozen=True, slots=True)
+class Status:
+    """What the state machine sees at one instant.
+
+    time_s: clock (s); pos_ned, vel_ned: estimate (m, m/s), None without one; yaw (rad);
+    ready: estimator and sensors healthy (pre-arm checks pass);
+    gcs_silence_s: time since the ground station was last heard (s), None if it never was.
+    """
+
+    time_s: float
+    pos_ned: np.ndarray | None
+    vel_ned: np.ndarray | None
+    yaw: float = 0.0
+    ready: bool = True
+    gcs_silence_s: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Target:
+    """What the control law tracks: hold point ``pos_ned`` (m), ``yaw`` (rad), vertical rate
+    limits ``climb_rate_max`` and ``descent_rate_max`` (m/s, both positive)."""
+
+    pos_ned: np.ndarray
+    yaw: float
+    climb_rate_max: float
+    descent_rate_max: float
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    """Answer to a command: a MAV_RESULT and why."""
+
+    result: int
+    reason: str = ""
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == ACCEPTED
+
+
+@dataclass(slots=True)
+class Transition:
+    time_s: float
+    old: FlightState
+    new: FlightState
+    reason: str
+
+
+@dataclass
+class FlightStateMachine:
+    """The flight state machine; commands return an :class:`Outcome`, :meth:`update` advances.
+
+    ``params`` gives MIS_TAKEOFF_ALT, COM_DL_LOSS_T, COM_DLL_HOLD_T, COM_DISARM_LAND,
+    COM_DISARM_PRFLT, MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN.
+    """
+
+    params: Params
+    on_transition: Callable[[Transition], None] | None = None
+    state: FlightState = FlightState.DISARMED
+    home_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    history: list[Transition] = field(default_factory=list)
+    failsafe: str | None = None
+    _since: float = 0.0
+    _point: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    _yaw: float = 0.0
+    _touchdown_since: float | None = None
+    _link_lost_at: float | None = None
+    _last_time: float = 0.0
+
+    # ------------------------------------------------------------------ queries
+
+    @property
+    def armed(self) -> bool:
+        return self.state is not FlightState.DISARMED
+
+    @property
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE of the current state."""
+        return {
+            FlightState.TAKING_OFF: mavlink2.MAV_LANDED_STATE_TAKEOFF,
+            FlightState.HOVER: mavlink2.MAV_LANDED_STATE_IN_AIR,
+            FlightState.LANDING: mavlink2.MAV_LANDED_STATE_LANDING,
+        }.get(self.state, mavlink2.MAV_LANDED_STATE_ON_GROUND)
+
+    def altitude(self, pos_ned: np.ndarray) -> float:
+        """Height above home (m) of an NED position."""
+        return float(self.home_ned[2] - pos_ned[2])
+
+    def target(self) -> Target | None:
+        """What the law must track now, or None when it must not run (on the ground)."""
+        p = self.params
+        if self.state is FlightState.TAKING_OFF:
+            rates = (p.get("MPC_TKO_SPEED"), p.get("MPC_Z_VEL_MAX_DN"))
+        elif self.state is FlightState.HOVER:
+            rates = (p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_Z_VEL_MAX_DN"))
+        elif self.state is FlightState.LANDING:
+            rates = (p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_LAND_SPEED"))
+        else:
+            return None
+        return Target(self._point.copy(), self._yaw, float(rates[0]), float(rates[1]))
+
+    # ------------------------------------------------------------------ commands
+
+    def arm(self, status: Status) -> Outcome:
+        """Arm on the ground if the estimator and sensors are healthy."""
+        if self.armed:
+            return Outcome(ACCEPTED, "already armed")
+        if not status.ready or status.pos_ned is None:
+            return Outcome(TEMPORARILY_REJECTED, "pre-arm checks fail: estimator not ready")
+        self.home_ned = np.array(status.pos_ned, dtype=float)
+        self._point = self.home_ned.copy()
+        self._yaw = status.yaw
+        self._go(FlightState.ARMED, status.time_s, "arm command")
+        return Outcome(ACCEPTED)
+
+    def disarm(self, status: Status, force: bool = False) -> Outcome:
+        """Disarm on the ground; in the air only when forced (flight termination)."""
+        if not self.armed:
+            return Outcome(ACCEPTED, "already disarmed")
+        if self.state.in_air and not force:
+            return Outcome(DENIED, "in air: land first (or force-disarm)")
+        self._go(FlightState.DISARMED, status.time_s, "forced disarm" if force else "disarm")
+        return Outcome(ACCEPTED)
+
+    def takeoff(
+        self,
+        status: Status,
+        altitude_m: float | None = None,
+        north_east: tuple[float, float] | None = None,
+    ) -> Outcome:
+        """Climb to ``altitude_m`` above home (default MIS_TAKEOFF_ALT) over the current point
+        or over ``north_east`` (m)."""
+        if not self.armed:
+            return Outcome(DENIED, "not armed")
+        if self.state in (FlightState.HOVER, FlightState.LANDING):
+            return Outcome(DENIED, f"already flying ({self.state.value})")
+        if not status.ready or status.pos_ned is None:
+            return Outcome(TEMPORARILY_REJECTED, "estimator not ready")
+        if altitude_m is None:
+            altitude_m = self.params.get("MIS_TAKEOFF_ALT")
+        if not math.isfinite(altitude_m) or not 0.5 <= altitude_m <= 1000.0:
+            return Outcome(DENIED, f"take-off altitude {altitude_m} m out of range")
+        point = self._horizontal(status, north_east)
+        if point is None:
+            return Outcome(DENIED, "take-off point too far or not finite")
+        self._point = np.array([point[0], point[1], self.home_ned[2] - altitude_m])
+        if self.state is not FlightState.TAKING_OFF:
+            self._yaw = status.yaw
+            self._go(FlightState.TAKING_OFF, status.time_s, f"take-off to {altitude_m:.2f} m")
+        return Outcome(ACCEPTED)
+
+    def land(self, status: Status, north_east: tuple[float, float] | None = None) -> Outcome:
+        """Descend to touchdown at the current point (or ``north_east``)."""
+        if not self.armed:
+            return Outcome(DENIED, "not flying")
+        if self.state in (FlightState.LANDING, FlightState.LANDED):
+            return Outcome(ACCEPTED, "already landing")
+        if self.state is FlightState.ARMED:
+            self._go(FlightState.LANDED, status.time_s, "land on the ground")
+            return Outcome(ACCEPTED)
+        point = self._horizontal(status, north_east)
+        if point is None:
+            return Outcome(DENIED, "landing point too far or not finite")
+        self._start_landing(status.time_s, point, "land command")
+        return Outcome(ACCEPTED)
+
+    def hold(self, status: Status) -> Outcome:
+        """Hold the current point (in the air); on the ground nothing changes."""
+        self.failsafe = None if self.failsafe == "link lost" else self.failsafe
+        self._link_lost_at = None
+        if self.state in (FlightState.TAKING_OFF, FlightState.LANDING):
+            if status.pos_ned is None:
+                return Outcome(TEMPORARILY_REJECTED, "no position estimate")
+            self._point = np.array(status.pos_ned, dtype=float)
+            self._go(FlightState.HOVER, status.time_s, "hold command")
+        return Outcome(ACCEPTED)
+
+    # ------------------------------------------------------------------ automatic transitions
+
+    def update(self, status: Status) -> None:
+        """Advance: take-off done, touchdown, auto-disarm, link-loss and estimator failsafes."""
+        t = status.time_s
+        self._last_time = t
+        p = self.params
+        if self.state is FlightState.ARMED:
+            limit = p.get("COM_DISARM_PRFLT")
+            if limit > 0 and t - self._since >= limit:
+                self._go(FlightState.DISARMED, t, "no take-off: auto-disarm")
+            return
+        if self.state is FlightState.LANDED:
+            if t - self._since >= p.get("COM_DISARM_LAND"):
+                self._go(FlightState.DISARMED, t, "landed: auto-disarm")
+            return
+        if not self.state.in_air:
+            return
+        if status.pos_ned is None or not status.ready:
+            if self.state is not FlightState.LANDING:
+                self.failsafe = "estimator"
+                point = self._point[:2] if status.pos_ned is None else status.pos_ned[:2]
+                self._start_landing(t, point, "failsafe: estimator not healthy")
+            return
+        self._check_link(status)
+        alt = self.altitude(status.pos_ned)
+        if self.state is FlightState.TAKING_OFF:
+            if alt >= self.altitude(self._point) - TAKEOFF_TOLERANCE_M:
+                self._go(FlightState.HOVER, t, f"take-off altitude reached ({alt:.2f} m)")
+        elif self.state is FlightState.LANDING:
+            vz = abs(float(status.vel_ned[2])) if status.vel_ned is not None else 0.0
+            if alt < TOUCHDOWN_ALT_M and vz < TOUCHDOWN_SPEED:
+                if self._touchdown_since is None:
+                    self._touchdown_since = t
+                elif t - self._touchdown_since >= TOUCHDOWN_TIME_S:
+                    self._go(FlightState.LANDED, t, f"touchdown ({alt:.2f} m)")
+            else:
+                self._touchdown_since = None
+
+    def _check_link(self, status: Status) -> None:
+        silence = status.gcs_silence_s
+        lost = silence is not None and silence >= self.params.get("COM_DL_LOSS_T")
+        t = status.time_s
+        if lost and self._link_lost_at is None and self.state is not FlightState.LANDING:
+            self._link_lost_at = t
+            self.failsafe = "link lost"
+            self._point = np.array(status.pos_ned, dtype=float)
+            self._go(FlightState.HOVER, t, f"failsafe: ground link lost for {silence:.1f} s")
+        elif self._link_lost_at is not None:
+            if not lost:
+                self._link_lost_at = None
+                self.failsafe = None
+                log.info("ground link back: holding")
+            elif t - self._link_lost_at >= self.params.get("COM_DLL_HOLD_T"):
+                self._link_lost_at = None
+                self._start_landing(t, status.pos_ned[:2], "failsafe: link still lost, landing")
+
+    # ------------------------------------------------------------------ helpers
+
+    def _horizontal(
+        self, status: Status, north_east: tuple[float, float] | None
+    ) -> tuple[float, float] | None:
+        if north_east is None:
+            return float(status.pos_ned[0]), float(status.pos_ned[1])
+        n, e = north_east
+        if not (math.isfinite(n) and math.isfinite(e)):
+            return None
+        if math.hypot(n - status.pos_ned[0], e - status.pos_ned[1]) > MAX_TARGET_DISTANCE_M:
+            return None
+        return float(n), float(e)
+
+    def _start_landing(self, t: float, point: object, reason: str) -> None:
+        self._point = np.array(
+            [float(point[0]), float(point[1]), self.home_ned[2] + LAND_TARGET_BELOW_M]
+        )
+        self._touchdown_since = None
+        self._go(FlightState.LANDING, t, reason)
+
+    def _go(self, new: FlightState, t: float, reason: str) -> None:
+        old = self.state
+        self.state = new
+        self._since = t
+        if new is FlightState.DISARMED:
+            self.failsafe = None
+            self._link_lost_at = None
+        tr = Transition(t, old, new, reason)
+        self.history.append(tr)
+        log.info("flight state %s -> %s at t=%.3f s: %s", old.value, new.value, t, reason)
+        if self.on_transition is not None:
+            self.on_transition(tr)

@@ -1,0 +1,331 @@
+"""Telemetry towards ground stations: sensor health, message builders, per-link stream rates.
+
+Builders are pure functions of the vehicle's state (estimate in SI, NED about ``origin``) that
+return one MAVLink message each, in MAVLink units. :class:`StreamScheduler` holds one link's
+message intervals (SET_MESSAGE_INTERVAL changes them) and says which streams are due.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from hil.wire import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG, ActuatorCommand, mavlink2
+from plant.geodesy import Home, ned_to_geodetic
+
+__all__ = [
+    "DEFAULT_RATES_HZ",
+    "SensorHealth",
+    "StreamScheduler",
+    "attitude",
+    "attitude_quaternion",
+    "autopilot_version",
+    "extended_sys_state",
+    "global_position_int",
+    "gps_raw_int",
+    "home_position",
+    "local_position_ned",
+    "servo_output_raw",
+    "statustext",
+    "sys_status",
+    "vfr_hud",
+]
+
+S = mavlink2
+GYRO = S.MAV_SYS_STATUS_SENSOR_3D_GYRO
+ACCEL = S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+MAG = S.MAV_SYS_STATUS_SENSOR_3D_MAG
+BARO = S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+GPS = S.MAV_SYS_STATUS_SENSOR_GPS
+PREARM = S.MAV_SYS_STATUS_PREARM_CHECK
+SENSORS = GYRO | ACCEL | MAG | BARO | GPS
+
+PWM_MIN, PWM_CENTRE, PWM_MAX = 1000, 1500, 2000
+
+# Streams a ground station gets without asking (Hz); SET_MESSAGE_INTERVAL changes them per link.
+DEFAULT_RATES_HZ: dict[int, float] = {
+    S.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    S.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    S.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+    S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 20.0,
+    S.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    S.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    S.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+    S.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
+    S.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    S.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    S.MAVLINK_MSG_ID_ATTITUDE_TARGET: 50.0,
+    S.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+}
+MAX_RATE_HZ = 250.0
+
+
+class SensorHealth:
+    """Which sensors report, fresh, from the simulator link (wall-clock ``now`` in s).
+
+    A sensor group is healthy if HIL_SENSOR updated it within ``timeout_s``; GPS if HIL_GPS
+    brought a 3D fix within ``gps_timeout_s``.
+    """
+
+    def __init__(self, timeout_s: float = 0.5, gps_timeout_s: float = 2.0) -> None:
+        self.timeout_s = timeout_s
+        self.gps_timeout_s = gps_timeout_s
+        self._last = {GYRO: -math.inf, ACCEL: -math.inf, MAG: -math.inf, BARO: -math.inf}
+        self._last_gps_fix = -math.inf
+
+    def imu(self, now: float, fields_updated: int) -> None:
+        """Note a HIL_SENSOR with ``fields_updated``."""
+        for bit, fields in ((ACCEL, FIELDS_ACCEL), (GYRO, FIELDS_GYRO), (MAG, FIELDS_MAG)):
+            if fields_updated & fields == fields:
+                self._last[bit] = now
+        if fields_updated & FIELDS_BARO:
+            self._last[BARO] = now
+
+    def gps(self, now: float, fix_type: int) -> None:
+        """Note a HIL_GPS."""
+        if fix_type >= 3:
+            self._last_gps_fix = now
+
+    def healthy_bits(self, now: float | None = None) -> int:
+        """SYS_STATUS health bits of the sensors."""
+        now = time.monotonic() if now is None else now
+        bits = 0
+        for bit, t in self._last.items():
+            if now - t <= self.timeout_s:
+                bits |= bit
+        if now - self._last_gps_fix <= self.gps_timeout_s:
+            bits |= GPS
+        return bits
+
+    def all_ok(self, now: float | None = None) -> bool:
+        """True if every sensor is healthy."""
+        return self.healthy_bits(now) == SENSORS
+
+
+def sys_status(sensor_bits: int, ready: bool) -> mavlink2.MAVLink_sys_status_message:
+    """SYS_STATUS: sensors present and enabled always, healthy per ``sensor_bits``; the pre-arm
+    bit healthy if ``ready`` (estimator and sensors fine). No battery is simulated."""
+    present = SENSORS | PREARM
+    health = (sensor_bits & SENSORS) | (PREARM if ready else 0)
+    return mavlink2.MAVLink_sys_status_message(
+        present, present, health, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0
+    )
+
+
+def extended_sys_state(landed_state: int) -> mavlink2.MAVLink_extended_sys_state_message:
+    """EXTENDED_SYS_STATE (not a VTOL; ``landed_state`` a MAV_LANDED_STATE)."""
+    return mavlink2.MAVLink_extended_sys_state_message(
+        mavlink2.MAV_VTOL_STATE_UNDEFINED, landed_state
+    )
+
+
+def _euler(q: np.ndarray) -> tuple[float, float, float]:
+    w, x, y, z = (float(v) for v in q)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def yaw_of(q: np.ndarray) -> float:
+    """Yaw (rad) of a quaternion (w, x, y, z)."""
+    return _euler(q)[2]
+
+
+def attitude(time_boot_ms: int, quat: np.ndarray, rates: np.ndarray) -> object:
+    """ATTITUDE: ZYX Euler angles (rad) and body rates (rad/s)."""
+    roll, pitch, yaw = _euler(quat)
+    return mavlink2.MAVLink_attitude_message(
+        time_boot_ms, roll, pitch, yaw, float(rates[0]), float(rates[1]), float(rates[2])
+    )
+
+
+def attitude_quaternion(time_boot_ms: int, quat: np.ndarray, rates: np.ndarray) -> object:
+    """ATTITUDE_QUATERNION (w, x, y, z) and body rates (rad/s)."""
+    q = [float(v) for v in quat]
+    return mavlink2.MAVLink_attitude_quaternion_message(
+        time_boot_ms, q[0], q[1], q[2], q[3], float(rates[0]), float(rates[1]), float(rates[2])
+    )
+
+
+def _cm_s(v: float) -> int:
+    return int(max(-32768, min(32767, round(v * 100.0))))
+
+
+def global_position_int(
+    time_boot_ms: int,
+    origin: Home,
+    pos_ned: np.ndarray,
+    vel_ned: np.ndarray,
+    quat: np.ndarray,
+    home_alt_m: float,
+) -> object:
+    """GLOBAL_POSITION_INT: degE7, mm MSL, mm above home, cm/s, heading cdeg."""
+    lat, lon, alt = ned_to_geodetic(origin, np.asarray(pos_ned, dtype=float))
+    hdg = int(round(math.degrees(yaw_of(quat)) % 360.0 * 100.0)) % 36000
+    return mavlink2.MAVLink_global_position_int_message(
+        time_boot_ms,
+        int(round(lat * 1e7)),
+        int(round(lon * 1e7)),
+        int(round(alt * 1000.0)),
+        int(round((alt - home_alt_m) * 1000.0)),
+        _cm_s(vel_ned[0]),
+        _cm_s(vel_ned[1]),
+        _cm_s(vel_ned[2]),
+        hdg,
+    )
+
+
+def _quat_of_euler(roll: float, pitch: float, yaw: float) -> list[float]:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]  # fmt: skip
+
+
+def attitude_target(
+    time_boot_ms: int, setpoint: tuple[float, float, float], throttle: float
+) -> object:
+    """ATTITUDE_TARGET: the law's roll, pitch, yaw setpoint (rad) as a quaternion and its
+    throttle; body rates marked ignored (type_mask 7)."""
+    q = _quat_of_euler(*setpoint)
+    return mavlink2.MAVLink_attitude_target_message(
+        time_boot_ms, 0b111, q, 0.0, 0.0, 0.0, float(throttle)
+    )
+
+
+def position_target_local_ned(time_boot_ms: int, pos_ned: np.ndarray, yaw: float) -> object:
+    """POSITION_TARGET_LOCAL_NED: the hold point (m) and yaw (rad) the law tracks; velocity,
+    acceleration and yaw rate marked ignored."""
+    ignore = 0x38 | 0x1C0 | 0x800
+    p = pos_ned
+    return mavlink2.MAVLink_position_target_local_ned_message(
+        time_boot_ms, mavlink2.MAV_FRAME_LOCAL_NED, ignore, float(p[0]), float(p[1]), float(p[2]),
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(yaw), 0.0,
+    )  # fmt: skip
+
+
+def local_position_ned(time_boot_ms: int, pos_ned: np.ndarray, vel_ned: np.ndarray) -> object:
+    """LOCAL_POSITION_NED about the origin (m, m/s)."""
+    p, v = pos_ned, vel_ned
+    return mavlink2.MAVLink_local_position_ned_message(
+        time_boot_ms, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2])
+    )
+
+
+def vfr_hud(pos_alt_m: float, vel_ned: np.ndarray, quat: np.ndarray, throttle: float) -> object:
+    """VFR_HUD: ground speed, heading (deg), throttle (%), altitude MSL (m), climb (m/s)."""
+    speed = math.hypot(float(vel_ned[0]), float(vel_ned[1]))
+    heading = int(round(math.degrees(yaw_of(quat)) % 360.0)) % 360
+    return mavlink2.MAVLink_vfr_hud_message(
+        speed, speed, heading, int(round(throttle * 100.0)), pos_alt_m, -float(vel_ned[2])
+    )
+
+
+def gps_raw_int(hil_gps: object) -> object:
+    """GPS_RAW_INT echoing the last HIL_GPS (accuracies also in mm)."""
+    g = hil_gps
+    return mavlink2.MAVLink_gps_raw_int_message(
+        g.time_usec, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv, g.vel, g.cog,
+        g.satellites_visible, g.alt, g.eph * 10, g.epv * 10, 0, 0, g.yaw,
+    )  # fmt: skip
+
+
+def servo_output_raw(time_usec: int, cmd: ActuatorCommand | None) -> object:
+    """SERVO_OUTPUT_RAW of the saucer map: servo1 throttle 1000..2000 us, servo2..4 roll, pitch,
+    yaw vanes 1000..2000 us centred at 1500; 0 us (no pulse) when disarmed."""
+    if cmd is None or not cmd.armed:
+        pwm = [0, 0, 0, 0]
+    else:
+        pwm = [int(round(PWM_MIN + (PWM_MAX - PWM_MIN) * cmd.throttle))]
+        half = (PWM_MAX - PWM_MIN) / 2.0
+        pwm += [int(round(PWM_CENTRE + half * v)) for v in (cmd.roll, cmd.pitch, cmd.yaw)]
+    return mavlink2.MAVLink_servo_output_raw_message(
+        int(time_usec) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0
+    )
+
+
+def home_position(home: Home, home_ned: np.ndarray, time_usec: int) -> object:
+    """HOME_POSITION: geodetic (degE7, mm) and local NED (m) position of home."""
+    q = [1.0, 0.0, 0.0, 0.0]
+    return mavlink2.MAVLink_home_position_message(
+        int(round(home.lat_deg * 1e7)),
+        int(round(home.lon_deg * 1e7)),
+        int(round(home.alt_m * 1000.0)),
+        float(home_ned[0]),
+        float(home_ned[1]),
+        float(home_ned[2]),
+        q,
+        0.0,
+        0.0,
+        0.0,
+        time_usec,
+    )
+
+
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF  # reported as PX4 v1.15.0 release
+CAPABILITIES = (
+    S.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | S.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | S.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | S.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+)
+
+
+def autopilot_version(uid: int = 0x5A0C_E200_0000_0001) -> object:
+    """AUTOPILOT_VERSION with the capabilities actually implemented."""
+    return mavlink2.MAVLink_autopilot_version_message(
+        CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid
+    )
+
+
+def statustext(severity: int, text: str) -> object:
+    """STATUSTEXT (at most 50 characters are sent)."""
+    return mavlink2.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace"))
+
+
+class StreamScheduler:
+    """Message intervals of one link (wall clock, s) and when each stream is next due."""
+
+    def __init__(self) -> None:
+        self.intervals: dict[int, float] = {k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()}
+        self._next: dict[int, float] = {}
+
+    @staticmethod
+    def supported(msg_id: int) -> bool:
+        """True if ``msg_id`` can be streamed."""
+        return msg_id in DEFAULT_RATES_HZ
+
+    def set_interval(self, msg_id: int, interval_us: float) -> bool:
+        """SET_MESSAGE_INTERVAL semantics: -1 stops, 0 restores the default, > 0 in us
+        (at most 250 Hz). False if the stream is not supported or the value is not finite."""
+        if not self.supported(msg_id) or not math.isfinite(interval_us):
+            return False
+        if interval_us < 0:
+            self.intervals.pop(msg_id, None)
+        elif interval_us == 0:
+            self.intervals[msg_id] = 1.0 / DEFAULT_RATES_HZ[msg_id]
+        else:
+            self.intervals[msg_id] = max(interval_us * 1e-6, 1.0 / MAX_RATE_HZ)
+        self._next.pop(msg_id, None)
+        return True
+
+    def interval_us(self, msg_id: int) -> int:
+        """Current interval in us, -1 if stopped (MESSAGE_INTERVAL semantics)."""
+        interval = self.intervals.get(msg_id)
+        return -1 if interval is None else int(round(interval * 1e6))
+
+    def due(self, now: float) -> list[int]:
+        """Streams due at ``now``; each is rescheduled one interval later."""
+        out = []
+        for msg_id, interval in self.intervals.items():
+            nxt = self._next.get(msg_id, now)
+            if now >= nxt:
+                out.append(msg_id)
+                # Skip missed slots instead of bursting after a stall.
+                self._next[msg_id] = max(nxt + interval, now - interval / 2 + interval)
+        return out

@@ -1,0 +1,1046 @@
+"""``hil-sim campaign``: Monte Carlo clearance of the attitude designs over an uncertainty box.
+
+A campaign file (TOML, shipped ones in ``plant/campaigns/``, found by name) declares the box
+(inertia, mass and vane-effectiveness factors, step-gust time, direction and strength, Dryden
+intensity, initial roll and pitch), the truth-noise levels (each flight has its own seeds), the
+number of flights, the sampling (Latin hypercube or random, seeded), the duration, the pass/fail
+criteria and the designs to compare. Every design flies every sample.
+
+The engine flies a chunk of flights together: the plant with :class:`plant.sim.BatchSimulator`
+at 1 kHz, the law with :meth:`controller.law.FlightControlLaw.update_batch` at 250 Hz, the wind
+of every flight computed per physics step by one compiled kernel. Each flight of a chunk is the
+very computation ``hil-sim`` does for its scenario alone (:func:`hil.offline.fly`): the same
+initial state, the same wind at every physics step (the step gust and the Dryden filter of
+:mod:`plant.wind` replicated bit for bit, interpolation included), the same truth noise
+(:mod:`plant.truth_noise`), the same compiled RK4 and law kernel and the same figures
+(:func:`hil.offline.summarize`). So a worst flight, written out as a scenario file, reruns alone
+with ``hil-sim --scenario FILE`` to the same numbers, and a chunk's results do not depend on
+which other flights share it: in-process and Dask runs give the same table.
+
+Files written to ``--out``: ``flights.csv`` (one row per design and flight: the sample, the
+figures, pass/fail), ``summary.json`` (pass rates, worst flights with their rerun commands,
+speed), ``envelope.png`` and ``envelope.npz`` (roll/pitch/yaw at 25 Hz: median, 5-95 %,
+min/max per design), ``worst/*.toml`` (one scenario per worst flight), ``worst.toml`` (the
+worst flight of the first design), and the gains files the designs used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import shutil
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+import plant
+from plant.frames import quat_to_dcm
+
+CAMPAIGN_DIR = Path(plant.__file__).resolve().parent / "campaigns"
+CONTROL_HZ = 250
+PHYSICS_HZ = 1000
+ENVELOPE_DECIMATION = 10  # control steps per envelope sample: 25 Hz
+
+DESIGNS = {
+    # name: (law kind, where its gains come from)
+    "h2hinf": ("h2hinf", "the gains file: the robust (polytopic) mixed H2/H-infinity design"),
+    "h2hinf_nominal": ("h2hinf", "design_attitude(params, robust=False): nominal model only"),
+    "pid": ("pid", "the gains file's PID baseline"),
+}
+
+# the uncertainty box: key -> (default range, unit); sampled in this order
+BOX_KEYS: dict[str, tuple[tuple[float, float], str]] = {
+    "inertia": ((1.0, 1.0), "factor on every inertia"),
+    "mass": ((1.0, 1.0), "factor"),
+    "vane_effectiveness": ((1.0, 1.0), "factor on the vane lift slope"),
+    "gust_time_s": ((20.0, 20.0), "s"),
+    "gust_direction_deg": ((0.0, 0.0), "deg, the way it blows, clockwise from north"),
+    "gust_strength_mps": ((3.0, 3.0), "m/s"),
+    "dryden_w20_mps": ((0.0, 0.0), "m/s, wind at 20 ft (MIL-F-8785C)"),
+    "initial_roll_deg": ((0.0, 0.0), "deg"),
+    "initial_pitch_deg": ((0.0, 0.0), "deg"),
+}
+_BOX_LIMITS = {
+    "inertia": (0.1, 10.0), "mass": (0.5, 2.0), "vane_effectiveness": (0.1, 10.0),
+    "gust_time_s": (0.0, 86400.0), "gust_direction_deg": (-360.0, 360.0),
+    "gust_strength_mps": (0.0, 30.0), "dryden_w20_mps": (0.0, 40.0),
+    "initial_roll_deg": (-45.0, 45.0), "initial_pitch_deg": (-45.0, 45.0),
+}
+SAMPLE_COLUMNS = ("flight", *BOX_KEYS, "dryden_seed", "noise_seed")
+FIGURE_COLUMNS = ("peak_roll_dev_deg", "peak_pitch_dev_deg", "peak_yaw_dev_deg",
+                  "settling_time_s", "ss_error_roll_deg", "ss_error_pitch_deg",
+                  "ss_error_yaw_deg", "peak_vane_deflection", "saturated",
+                  "longest_saturation_s", "max_position_error_m", "max_abs_attitude_deg",
+                  "diverged")
+CSV_COLUMNS = ("design", *SAMPLE_COLUMNS, *FIGURE_COLUMNS, "severity", "passed", "failed")
+
+# criterion -> (figure it limits, meaning)
+CRITERIA = {
+    "max_attitude_dev_deg": ("peak roll or pitch deviation from the pre-gust mean (deg)"),
+    "max_yaw_dev_deg": ("peak yaw deviation from the pre-gust mean (deg)"),
+    "max_settling_time_s": ("settling time into the 1 deg band (s); never settling fails"),
+    "max_saturation_s": ("longest run of any saturated actuator (s)"),
+    "max_position_error_m": ("largest distance from the hold point after the gust (m)"),
+}
+NOISE_KEYS = ("pos_m", "vel_mps", "att_deg", "rate_dps")
+
+
+class CampaignError(ValueError):
+    """A campaign file is unusable; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A checked campaign (see the module docstring and ``plant/campaigns/default.toml``).
+
+    Units: durations and times in s, angles in deg, speeds in m/s, factors dimensionless.
+    """
+
+    name: str
+    flights: int
+    duration: float = 60.0
+    description: str = ""
+    sampling: str = "lhs"
+    seed: int = 0
+    chunk: int = 250
+    designs: tuple[str, ...] = ("h2hinf", "pid")
+    mode: str = "fly"
+    altitude: float = 3.0
+    yaw_deg: float = 0.0
+    worst: int = 5
+    box: dict[str, tuple[float, float]] = field(default_factory=dict)
+    noise: dict[str, float] | None = None
+    criteria: dict[str, float] = field(default_factory=dict)
+    source_file: str = ""
+
+    def with_(self, **changes) -> Campaign:
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+
+def _num(key: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise CampaignError(f"campaign key '{key}' must be a finite number, got {v!r}")
+    if not lo <= v <= hi:
+        raise CampaignError(f"campaign key '{key}' = {v} is out of range [{lo}, {hi}]")
+    return float(v)
+
+
+def _int(key: str, v: Any, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise CampaignError(f"campaign key '{key}' must be an integer, got {v!r}")
+    if not lo <= v <= hi:
+        raise CampaignError(f"campaign key '{key}' = {v} is out of range [{lo}, {hi}]")
+    return int(v)
+
+
+def _str(key: str, v: Any, choices: tuple[str, ...] | None = None) -> str:
+    if not isinstance(v, str):
+        raise CampaignError(f"campaign key '{key}' must be a string, got {v!r}")
+    if choices is not None and v not in choices:
+        raise CampaignError(f"campaign key '{key}' must be one of {list(choices)}, got {v!r}")
+    return v
+
+
+_TOP = {"name", "description", "flights", "sampling", "seed", "duration", "chunk", "designs",
+        "mode", "altitude", "yaw_deg", "worst"}
+
+
+def parse_campaign(doc: dict[str, Any], source: str = "<dict>") -> Campaign:
+    """Check a parsed campaign document.
+
+    Raises
+    ------
+    CampaignError
+        Naming the first unknown, missing or bad key.
+    """
+    for sec in doc:
+        if sec not in ("campaign", "box", "noise", "criteria"):
+            raise CampaignError(f"unknown campaign section '{sec}' in {source}")
+        if not isinstance(doc[sec], dict):
+            raise CampaignError(f"campaign section '{sec}' must be a table")
+    top = doc.get("campaign", {})
+    for k in top:
+        if k not in _TOP:
+            raise CampaignError(f"unknown campaign key 'campaign.{k}' in {source}")
+    for k in ("name", "flights"):
+        if k not in top:
+            raise CampaignError(f"campaign needs 'campaign.{k}' ({source})")
+    designs = top.get("designs", ["h2hinf", "pid"])
+    if not isinstance(designs, list) or not designs:
+        raise CampaignError("campaign key 'campaign.designs' must be a non-empty list")
+    for d in designs:
+        _str("campaign.designs", d, tuple(DESIGNS))
+    if len(set(designs)) != len(designs):
+        raise CampaignError(f"campaign key 'campaign.designs' repeats a design: {designs}")
+    box: dict[str, tuple[float, float]] = {}
+    given = doc.get("box", {})
+    for k in given:
+        if k not in BOX_KEYS:
+            raise CampaignError(f"unknown campaign key 'box.{k}' (known: {list(BOX_KEYS)})")
+    for k, (default, _unit) in BOX_KEYS.items():
+        v = given.get(k, list(default))
+        if not isinstance(v, list) or len(v) != 2:
+            raise CampaignError(f"campaign key 'box.{k}' must be a range [low, high], got {v!r}")
+        lo, hi = (_num(f"box.{k}", x, *_BOX_LIMITS[k]) for x in v)
+        if lo > hi:
+            raise CampaignError(f"campaign key 'box.{k}' has low {lo} above high {hi}")
+        box[k] = (lo, hi)
+    noise = None
+    nz = doc.get("noise", {})
+    for k in nz:
+        if k not in ("enabled", *NOISE_KEYS):
+            raise CampaignError(f"unknown campaign key 'noise.{k}'")
+    enabled = nz.get("enabled", bool(nz))
+    if not isinstance(enabled, bool):
+        raise CampaignError("campaign key 'noise.enabled' must be true or false")
+    if enabled:
+        noise = {k: _num(f"noise.{k}", nz.get(k, 0.0), 0.0, 100.0) for k in NOISE_KEYS}
+    crit = {}
+    for k, v in doc.get("criteria", {}).items():
+        if k not in CRITERIA:
+            raise CampaignError(f"unknown campaign key 'criteria.{k}' (known: {list(CRITERIA)})")
+        crit[k] = _num(f"criteria.{k}", v, 0.0, 1e6)
+    duration = _num("campaign.duration", top.get("duration", 60.0), 1.0, 3600.0)
+    if box["gust_time_s"][1] >= duration:
+        raise CampaignError(f"campaign key 'box.gust_time_s' reaches {box['gust_time_s'][1]} s, "
+                            f"not before the end of the flight ({duration} s)")
+    return Campaign(
+        name=_str("campaign.name", top["name"]),
+        description=_str("campaign.description", top.get("description", "")),
+        flights=_int("campaign.flights", top["flights"], 1, 10_000_000),
+        sampling=_str("campaign.sampling", top.get("sampling", "lhs"), ("lhs", "random")),
+        seed=_int("campaign.seed", top.get("seed", 0), 0, 2**63 - 1),
+        duration=duration,
+        chunk=_int("campaign.chunk", top.get("chunk", 250), 1, 100_000),
+        designs=tuple(designs),
+        mode=_str("campaign.mode", top.get("mode", "fly"), ("fly", "attitude")),
+        altitude=_num("campaign.altitude", top.get("altitude", 3.0), 0.5, 300.0),
+        yaw_deg=_num("campaign.yaw_deg", top.get("yaw_deg", 0.0), -360.0, 360.0),
+        worst=_int("campaign.worst", top.get("worst", 5), 0, 1000),
+        box=box, noise=noise, criteria=crit, source_file=source)
+
+
+def load_campaign(name_or_path: str | Path) -> Campaign:
+    """Load a campaign by shipped name (``default``) or by path.
+
+    Raises
+    ------
+    CampaignError
+        On a malformed file or a bad key; FileNotFoundError when there is no such campaign.
+    """
+    p = Path(name_or_path)
+    if not p.suffix and not p.exists():
+        p = CAMPAIGN_DIR / f"{name_or_path}.toml"
+        if not p.exists():
+            shipped = sorted(f.stem for f in CAMPAIGN_DIR.glob("*.toml"))
+            raise FileNotFoundError(f"no campaign '{name_or_path}' (shipped: {shipped})")
+    try:
+        doc = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"{p}: not valid TOML: {exc}") from exc
+    return parse_campaign(doc, str(p))
+
+
+# ----------------------------------------------------------------------------------- sampling
+
+def sample_flights(c: Campaign) -> list[dict[str, Any]]:
+    """The campaign's flights: one dict per flight with ``flight`` (index), the box values
+    (:data:`BOX_KEYS`) and the Dryden and noise seeds. Latin hypercube (scipy.stats.qmc, one
+    sample per stratum of every dimension) or plain random, both from ``c.seed``."""
+    from scipy.stats import qmc
+
+    ss_box, ss_seeds = np.random.SeedSequence(c.seed).spawn(2)
+    gen = np.random.default_rng(ss_box)
+    d = len(BOX_KEYS)
+    if c.sampling == "lhs":
+        u = qmc.LatinHypercube(d=d, rng=gen).random(c.flights)
+    else:
+        u = gen.random((c.flights, d))
+    seeds = np.random.default_rng(ss_seeds).integers(0, 2**31 - 1, size=(c.flights, 2))
+    out = []
+    for i in range(c.flights):
+        row: dict[str, Any] = {"flight": i}
+        for j, k in enumerate(BOX_KEYS):
+            lo, hi = c.box[k]
+            row[k] = float(lo + u[i, j] * (hi - lo)) if hi > lo else float(lo)
+        row["dryden_seed"] = int(seeds[i, 0])
+        row["noise_seed"] = int(seeds[i, 1])
+        out.append(row)
+    return out
+
+
+def scenario_doc(c: Campaign, row: dict[str, Any]) -> dict[str, Any]:
+    """The scenario document (as ``plant.scenario`` reads it) of one sampled flight."""
+    direction = math.radians(row["gust_direction_deg"])
+    strength = row["gust_strength_mps"]
+    wind: list[dict[str, Any]] = [{"type": "step", "t": row["gust_time_s"],
+                                   "north": strength * math.cos(direction),
+                                   "east": strength * math.sin(direction)}]
+    if row["dryden_w20_mps"] > 0.0:
+        wind.append({"type": "dryden", "seed": row["dryden_seed"], "w20": row["dryden_w20_mps"],
+                     "altitude_m": c.altitude, "heading_deg": row["gust_direction_deg"]})
+    doc: dict[str, Any] = {
+        "scenario": {"name": f"{c.name}-flight{row['flight']:05d}",
+                     "description": (f"campaign '{c.name}' (seed {c.seed}, {c.sampling}) "
+                                     f"flight {row['flight']}"),
+                     "duration": c.duration},
+        "initial": {"state": "hover", "altitude": c.altitude, "yaw_deg": c.yaw_deg,
+                    "roll_deg": row["initial_roll_deg"], "pitch_deg": row["initial_pitch_deg"]},
+        "perturbation": {"inertia": row["inertia"], "mass": row["mass"],
+                         "vane_effectiveness": row["vane_effectiveness"]},
+        "wind": wind,
+        "sensors": {"noise": False, "seed": row["noise_seed"]},
+        "control": {"mode": c.mode,
+                    "estimator": "truth_noise" if c.noise is not None else "truth"},
+    }
+    if c.noise is not None:
+        doc["truth_noise"] = dict(c.noise)
+    return doc
+
+
+def flight_scenario(c: Campaign, row: dict[str, Any]):
+    """The :class:`plant.scenario.Scenario` of one sampled flight (what the engine flies and
+    what :func:`scenario_toml` writes out)."""
+    from plant.scenario import parse_scenario
+
+    return parse_scenario(scenario_doc(c, row), f"<campaign {c.name} flight {row['flight']}>")
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)  # shortest repr: reads back to the same double
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def scenario_toml(doc: dict[str, Any], header: str = "") -> str:
+    """TOML text of a scenario document (floats written to read back bit-identical)."""
+    lines = [f"# {h}" if h else "#" for h in header.splitlines()]
+    for sec, table in doc.items():
+        if sec == "wind":
+            for w in table:
+                lines += ["", "[[wind]]"] + [f"{k} = {_toml_value(v)}" for k, v in w.items()]
+            continue
+        lines += ["", f"[{sec}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+# ----------------------------------------------------------------------------------- the winds
+
+@njit(cache=True, error_model="numpy")
+def _dryden_output(c, cs, sn, x, y):
+    """Dryden outputs y (N, 3) NED of filter states x (N, 5), as DrydenWind._output."""
+    for i in range(x.shape[0]):
+        u = c[i, 0] * x[i, 0]
+        v = c[i, 1] * x[i, 1] + c[i, 2] * x[i, 2]
+        w = c[i, 3] * x[i, 3] + c[i, 4] * x[i, 4]
+        y[i, 0] = u * cs[i] - v * sn[i]
+        y[i, 1] = u * sn[i] + v * cs[i]
+        y[i, 2] = w
+
+
+@njit(cache=True, error_model="numpy")
+def _wind_kernel(k0, m, dt, dt_f, t_start, t_end, gust, base, ad, g, c, cs, sn, x, x1, y0, y1,
+                 kf, noise, noise_i, out):
+    """Wind (m/s NED) of N flights at physics steps k0 .. k0+m-1 (t = k dt) into out (m, N, 3).
+
+    Per flight a StepGust plus a DrydenWind, summed as plant.wind.Composite does, each
+    computed with the very operations of its class (filter step, linear interpolation between
+    filter steps, stationary start). All flights' filters step together; ``noise`` (N, B, 5)
+    holds each flight's current block of white noise, ``noise_i[0]`` the next row. Returns the
+    number of steps done: fewer than ``m`` when the block is used up (refill, call again).
+    """
+    nv = x.shape[0]
+    nb = noise.shape[1]
+    for j in range(m):
+        t = (k0 + j) * dt
+        s = t / dt_f
+        k = math.floor(s + 1e-9)
+        while kf[0] < k:
+            if noise_i[0] >= nb:
+                return j
+            r = noise_i[0]
+            for i in range(nv):
+                for a in range(5):
+                    x[i, a] = x1[i, a]
+                for a in range(3):
+                    y0[i, a] = y1[i, a]
+                n0 = noise[i, r, 0]
+                n1 = noise[i, r, 1]
+                n2 = noise[i, r, 2]
+                n3 = noise[i, r, 3]
+                n4 = noise[i, r, 4]
+                a_ = ad[i]
+                g_ = g[i]
+                x1[i, 0] = a_[0, 0] * x[i, 0] + g_[0, 0] * n0
+                x1[i, 1] = (a_[1, 1] * x[i, 1] + a_[1, 2] * x[i, 2] + g_[1, 1] * n1
+                            + g_[1, 2] * n2)
+                x1[i, 2] = (a_[2, 1] * x[i, 1] + a_[2, 2] * x[i, 2] + g_[2, 1] * n1
+                            + g_[2, 2] * n2)
+                x1[i, 3] = (a_[3, 3] * x[i, 3] + a_[3, 4] * x[i, 4] + g_[3, 3] * n3
+                            + g_[3, 4] * n4)
+                x1[i, 4] = (a_[4, 3] * x[i, 3] + a_[4, 4] * x[i, 4] + g_[4, 3] * n3
+                            + g_[4, 4] * n4)
+                u = c[i, 0] * x1[i, 0]
+                v = c[i, 1] * x1[i, 1] + c[i, 2] * x1[i, 2]
+                w = c[i, 3] * x1[i, 3] + c[i, 4] * x1[i, 4]
+                y1[i, 0] = u * cs[i] - v * sn[i]
+                y1[i, 1] = u * sn[i] + v * cs[i]
+                y1[i, 2] = w
+            noise_i[0] += 1
+            kf[0] += 1
+        f = min(max(s - k, 0.0), 1.0)
+        for i in range(nv):
+            gusting = t_start[i] <= t and t < t_end[i]
+            for a in range(3):
+                ga = gust[i, a] if gusting else base[i, a]
+                out[j, i, a] = (0.0 + ga) + (y0[i, a] + f * (y1[i, a] - y0[i, a]))
+    return m
+
+
+class BatchWind:
+    """The winds of N campaign flights, physics step by physics step.
+
+    Each flight's wind is ``wind_from_config(scenario.wind)``: a :class:`plant.wind.StepGust`
+    optionally followed by a :class:`plant.wind.DrydenWind`. :meth:`block` returns exactly what
+    ``Simulator`` would read from that object before each physics step (the wind is a pure
+    function of the seed and t), for all flights at once.
+
+    The Dryden filters' matrices are taken from each flight's own ``DrydenWind`` object, so the
+    discretisation is the class's; the filter recursion, its seeded noise stream (one
+    ``standard_normal(5)`` for the stationary start, then blocks of
+    ``plant.wind._NOISE_BLOCK`` rows) and the interpolation are replicated in
+    :func:`_wind_kernel`. ``tests/test_campaign.py`` holds the two equal bit for bit.
+    """
+
+    def __init__(self, winds: list, dt: float) -> None:
+        from plant.wind import _NOISE_BLOCK, Composite, DrydenWind, StepGust
+
+        n = len(winds)
+        self.dt = float(dt)
+        self.t_start = np.full(n, np.inf)
+        self.t_end = np.full(n, np.inf)
+        self.gust = np.zeros((n, 3))
+        self.base = np.zeros((n, 3))
+        self.ad = np.zeros((n, 5, 5))
+        self.g = np.zeros((n, 5, 5))
+        self.c = np.zeros((n, 5))
+        self.cs = np.ones(n)
+        self.sn = np.zeros(n)
+        self._rngs: list[np.random.Generator | None] = []
+        x0 = np.zeros((n, 5))
+        dts = set()
+        for i, w in enumerate(winds):
+            parts = list(w.winds) if isinstance(w, Composite) else [w]
+            if not parts or not isinstance(parts[0], StepGust) or len(parts) > 2 or (
+                    len(parts) == 2 and not isinstance(parts[1], DrydenWind)):
+                raise ValueError(f"flight {i}: campaign winds are a step gust plus an optional "
+                                 f"Dryden turbulence, got {w!r}")
+            st = parts[0]
+            self.t_start[i] = st.t_start
+            self.t_end[i] = st._t_end
+            self.gust[i] = st.vel_ned
+            self.base[i] = st.base
+            if len(parts) == 2:
+                d = parts[1]
+                dts.add(d.dt)
+                self.ad[i] = np.array(d._ad)
+                self.g[i] = np.array(d._g)
+                self.c[i] = np.array(d._c)
+                self.cs[i], self.sn[i] = d._cos, d._sin
+                rng = np.random.default_rng(d.seed)
+                x0[i] = d._p0 @ rng.standard_normal(5)
+                self._rngs.append(rng)
+            else:
+                self._rngs.append(None)
+        if len(dts) > 1:
+            raise ValueError(f"Dryden filter steps differ between flights: {sorted(dts)}")
+        self.dt_f = dts.pop() if dts else self.dt
+        self._block_rows = _NOISE_BLOCK
+        # state before the first filter step: advancing once gives DrydenWind.reset()'s state
+        self.x = np.zeros((n, 5))
+        self.x1 = x0
+        self.y0 = np.zeros((n, 3))
+        self.y1 = np.zeros((n, 3))
+        _dryden_output(self.c, self.cs, self.sn, self.x1, self.y1)
+        self.kf = np.array([-1], dtype=np.int64)
+        self.noise = np.zeros((n, 0, 5))
+        self.noise_i = np.zeros(1, dtype=np.int64)
+        self.k = 0  # next physics step
+
+    def _refill(self) -> None:
+        n = len(self._rngs)
+        block = np.zeros((n, self._block_rows, 5))
+        for i, rng in enumerate(self._rngs):
+            if rng is not None:
+                block[i] = rng.standard_normal((self._block_rows, 5))
+        self.noise = block
+        self.noise_i[0] = 0
+
+    def block(self, m: int) -> np.ndarray:
+        """Winds (m, N, 3) NED (m/s) of the next ``m`` physics steps."""
+        out = np.empty((m, len(self._rngs), 3))
+        done = 0
+        while done < m:
+            done += _wind_kernel(self.k + done, m - done, self.dt, self.dt_f, self.t_start,
+                                 self.t_end, self.gust, self.base, self.ad, self.g, self.c,
+                                 self.cs, self.sn, self.x, self.x1, self.y0, self.y1, self.kf,
+                                 self.noise, self.noise_i, out[done:])
+            if done < m:
+                self._refill()
+        self.k += m
+        return out
+
+
+@njit(cache=True, error_model="numpy")
+def _dcm_batch(quat, out):
+    """Rotation matrices body->NED (N, 3, 3) of quaternions (N, 4), by plant.frames'."""
+    for i in range(quat.shape[0]):
+        r = quat_to_dcm(quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3])
+        for j in range(9):
+            out[i, j // 3, j % 3] = r[j]
+
+
+def vel_ned_batch(x: np.ndarray) -> np.ndarray:
+    """NED velocities (N, 3) of plant states (N, 17), computed as
+    ``controller.law.Estimate.from_state`` does for one (``dcm(q) @ v``)."""
+    r = np.empty((x.shape[0], 3, 3))
+    _dcm_batch(np.ascontiguousarray(x[:, 6:10]), r)
+    v = np.ascontiguousarray(x[:, 3:6])
+    return (r @ v[:, :, None])[:, :, 0]
+
+
+# ----------------------------------------------------------------------------------- the engine
+
+@dataclass
+class ChunkResult:
+    """What one chunk of flights of one design returns."""
+
+    design: str
+    rows: list[dict[str, Any]]
+    envelope: np.ndarray  # (N, n_env, 3) roll, pitch, yaw (deg) at 25 Hz, NaN after divergence
+    wall_s: float
+    vehicle_steps: int
+
+
+def judge(figures: dict[str, Any], criteria: dict[str, float]) -> tuple[float, bool, list[str]]:
+    """Severity (largest figure / limit over the criteria; inf when diverged or a figure is
+    undefined), pass and the names of the failed criteria."""
+    failed = []
+    worst = 0.0
+    if figures["diverged"]:
+        return math.inf, False, ["diverged"]
+    values = {
+        "max_attitude_dev_deg": (None if figures["peak_roll_dev_deg"] is None
+                                 or figures["peak_pitch_dev_deg"] is None
+                                 else max(figures["peak_roll_dev_deg"],
+                                          figures["peak_pitch_dev_deg"])),
+        "max_yaw_dev_deg": figures["peak_yaw_dev_deg"],
+        "max_settling_time_s": figures["settling_time_s"],
+        "max_saturation_s": figures["longest_saturation_s"],
+        "max_position_error_m": figures["max_position_error_m"],
+    }
+    for name, limit in criteria.items():
+        v = values[name]
+        ratio = math.inf if v is None else (v / limit if limit > 0 else
+                                            (math.inf if v > 0 else 0.0))
+        worst = max(worst, ratio)
+        if v is None or v > limit:
+            failed.append(name)
+    return worst, not failed, failed
+
+
+def run_chunk(c: Campaign, design: str, params, doc: dict, rows: list[dict[str, Any]],
+              progress=None, threads: int | None = None) -> ChunkResult:
+    """Fly ``rows`` (samples of :func:`sample_flights`) with one design, all together.
+
+    Parameters
+    ----------
+    c : the campaign
+    design : a key of :data:`DESIGNS`
+    params : the design model's :class:`plant.params.SaucerParams` (each plant is these,
+        perturbed as its sample says)
+    doc : the design's gains document (controller.design.gains_document)
+    rows : the flights
+    progress : called with the number of flight-seconds simulated, every simulated second
+    threads : numba threads for the plant (None: leave as is)
+
+    Returns
+    -------
+    ChunkResult
+        One row per flight: the sample, :func:`hil.offline.summarize`'s figures, severity and
+        pass/fail; and the 25 Hz attitude envelope.
+    """
+    from controller.design import make_law
+    from hil.offline import FlightRecord, initial_state, summarize
+    from plant.frames import euler_to_quat, quat_to_euler
+    from plant.sim import BatchSimulator
+    from plant.truth_noise import TruthNoise
+
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    t0 = time.perf_counter()
+    kind = DESIGNS[design][0]
+    scen = [flight_scenario(c, r) for r in rows]
+    nv = len(scen)
+    # initial states: hil.offline.initial_state, with the (common) trim computed once
+    x_ref = initial_state(scen[0].with_(roll_deg=0.0, pitch_deg=0.0), params)
+    x0 = np.repeat(x_ref[None, :], nv, axis=0)
+    for i, s in enumerate(scen):
+        x0[i, 6:10] = euler_to_quat(math.radians(s.roll_deg), math.radians(s.pitch_deg),
+                                    math.radians(s.yaw_deg))
+    hold = x_ref[0:3].copy()
+    yaw = math.radians(scen[0].yaw_deg)
+    mode = "fly" if scen[0].mode == "fly" else "attitude"
+    bs = BatchSimulator([s.plant_params(params) for s in scen], x0, dt=1.0 / PHYSICS_HZ)
+    wind = BatchWind([s.make_wind() for s in scen], bs.dt)
+    noise = (TruthNoise([s.sensor_seed for s in scen], **scen[0].truth_noise)
+             if scen[0].estimator == "truth_noise" else None)
+    law = make_law(doc, kind, params["environment.gravity"])
+    law.reset(nv)
+    u_safe = np.asarray(doc["trim"]["u"], float)
+    sub = PHYSICS_HZ // CONTROL_HZ
+    n = int(round(c.duration * CONTROL_HZ))
+    att = np.empty((nv, n, 3))
+    pos = np.empty((nv, n, 3))
+    act = np.empty((nv, n, 4))
+    t_col = np.empty(n)
+    n_rows = np.full(nv, n)
+    alive = np.ones(nv, dtype=bool)
+    wind_block = np.empty((0, nv, 3))
+    wb_i = 0
+    block_steps = sub * CONTROL_HZ  # one simulated second of winds at a time
+    for k in range(n):
+        x = bs.x
+        p_, v_, q_, w_ = x[:, 0:3], vel_ned_batch(x), x[:, 6:10], x[:, 10:13]
+        if noise is not None:
+            p_, v_, q_, w_ = noise.apply(p_, v_, q_, w_)
+        u, _sat, _sp = law.update_batch(p_, v_, q_, w_, hold, yaw, mode)
+        if not alive.all():
+            u[~alive] = u_safe
+        if wb_i >= wind_block.shape[0]:
+            wind_block = wind.block(block_steps)
+            wb_i = 0
+        w4 = wind_block[wb_i:wb_i + sub]
+        wb_i += sub
+        if (w4[1:] == w4[0]).all():
+            bs.step(u, w4[0], sub)
+        else:
+            for j in range(sub):
+                bs.step(u, w4[j], 1)
+        x = bs.x
+        e = quat_to_euler(x[:, 6:10])
+        att[:, k] = np.degrees(e)
+        pos[:, k] = x[:, 0:3]
+        act[:, k] = u
+        t_col[k] = bs.t
+        bad = ~np.isfinite(x).all(axis=1) | (np.abs(e[:, 0]) > 1.4) | (np.abs(e[:, 1]) > 1.4)
+        new = bad & alive
+        if new.any():
+            n_rows[new] = k + 1
+            alive &= ~new
+        if not alive.all():
+            x[~alive] = x0[~alive]  # park the diverged: their records are closed
+        if progress is not None and (k + 1) % CONTROL_HZ == 0:
+            progress(nv)
+    out_rows = []
+    n_env = n // ENVELOPE_DECIMATION
+    env = np.full((nv, n_env, 3), np.nan, dtype=np.float32)
+    for i, s in enumerate(scen):
+        m = int(n_rows[i])
+        data = np.full((m, 24), np.nan)
+        data[:, 0] = t_col[:m]
+        data[:, 1:4] = att[i, :m]
+        data[:, 7:10] = pos[i, :m]
+        data[:, 16:20] = act[i, :m]
+        rec = FlightRecord(data=data, controller=law.name, scenario=s.name, summary={})
+        fig = summarize(rec, s, hold, diverged=not alive[i])
+        sev, ok, failed = judge(fig, c.criteria)
+        row = {"design": design, **rows[i], **{k: fig[k] for k in FIGURE_COLUMNS},
+               "severity": sev, "passed": ok, "failed": ";".join(failed)}
+        out_rows.append(row)
+        me = min(n_env, m // ENVELOPE_DECIMATION)
+        env[i, :me] = att[i, ENVELOPE_DECIMATION - 1:me * ENVELOPE_DECIMATION:
+                          ENVELOPE_DECIMATION]
+    return ChunkResult(design, out_rows, env, time.perf_counter() - t0, nv * n * sub)
+
+
+# ----------------------------------------------------------------------------------- campaign
+
+@dataclass
+class CampaignResult:
+    """All flights of all designs, in design then flight order."""
+
+    campaign: Campaign
+    rows: list[dict[str, Any]]
+    envelope: dict[str, np.ndarray]  # design -> (flights, n_env, 3)
+    envelope_t: np.ndarray
+    wall_s: float
+    executor: str
+    vehicle_steps: int
+
+    def table(self, design: str | None = None) -> list[dict[str, Any]]:
+        return [r for r in self.rows if design is None or r["design"] == design]
+
+
+def _chunks(rows: list, size: int) -> list[list]:
+    return [rows[i:i + size] for i in range(0, len(rows), size)]
+
+
+def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None = None,
+                 progress: bool = True) -> CampaignResult:
+    """Fly every sample of ``c`` with every design.
+
+    Parameters
+    ----------
+    c : the campaign
+    params : design model parameters
+    docs : design name -> gains document
+    dask : None to run in this process; ``"local"`` for a local Dask cluster (two worker
+        processes, one thread each, on 127.0.0.1, no dashboard); or a scheduler address
+        (``tcp://host:8786``) of an existing cluster whose workers have this package
+    progress : show a tqdm bar (flights)
+
+    Returns
+    -------
+    CampaignResult
+    """
+    rows = sample_flights(c)
+    jobs = [(d, ch) for d in c.designs for ch in _chunks(rows, c.chunk)]
+    total = len(rows) * len(c.designs)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, unit="flight", desc=f"campaign {c.name}", file=sys.stderr,
+                   smoothing=0.1, bar_format="{l_bar}{bar}| {n:.0f}/{total} flights "
+                   "[{elapsed}<{remaining}]")
+    t0 = time.perf_counter()
+    results: list[ChunkResult | None] = [None] * len(jobs)
+    if dask is None:
+        executor = "in-process"
+        tick = (lambda nv: bar.update(nv / c.duration)) if bar is not None else None
+        for j, (d, ch) in enumerate(jobs):
+            results[j] = run_chunk(c, d, params, docs[d], ch, progress=tick)
+    else:
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        cluster = None
+        if dask == "local":
+            cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None)
+            client = Client(cluster)
+            executor = "dask local cluster (2 workers x 1 thread)"
+            threads = 1
+        else:
+            client = Client(dask)
+            executor = f"dask {dask}"
+            threads = None
+        try:
+            p_fut = client.scatter(params, broadcast=True)
+            d_fut = {d: client.scatter(docs[d], broadcast=True) for d in c.designs}
+            futs = {client.submit(run_chunk, c, d, p_fut, d_fut[d], ch, None, threads,
+                                  pure=False): j for j, (d, ch) in enumerate(jobs)}
+            for fut in as_completed(futs):
+                j = futs[fut]
+                results[j] = fut.result()
+                if bar is not None:
+                    bar.update(len(jobs[j][1]))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    wall = time.perf_counter() - t0
+    if bar is not None:
+        bar.n = total
+        bar.close()
+    all_rows = [r for res in results for r in res.rows]
+    env = {d: np.concatenate([res.envelope for res in results if res.design == d])
+           for d in c.designs}
+    n_env = next(iter(env.values())).shape[1]
+    env_t = (np.arange(1, n_env + 1) * ENVELOPE_DECIMATION) / CONTROL_HZ
+    return CampaignResult(c, all_rows, env, env_t, wall, executor,
+                          sum(res.vehicle_steps for res in results))
+
+
+# ----------------------------------------------------------------------------------- outputs
+
+def _csv_value(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def write_table(rows: list[dict[str, Any]], path: Path) -> None:
+    """``flights.csv``: one row per design and flight, floats written exactly (repr)."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for r in rows:
+            w.writerow([_csv_value(r[k]) for k in CSV_COLUMNS])
+
+
+def read_table(path: Path) -> list[dict[str, str]]:
+    """``flights.csv`` back, as strings."""
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def worst_flights(rows: list[dict[str, Any]], k: int) -> list[dict[str, Any]]:
+    """The ``k`` most severe flights (diverged first, then by severity, then by index)."""
+    return sorted(rows, key=lambda r: (-r["severity"], r["flight"]))[:k]
+
+
+def plot_envelope(res: CampaignResult, path: Path) -> None:
+    """Roll, pitch and yaw bands over time, one column per design: median, 5-95 %, min/max."""
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    designs = list(res.envelope)
+    fig, axes = plt.subplots(3, len(designs), figsize=(5 * len(designs), 8), sharex=True,
+                             sharey="row", squeeze=False)
+    t = res.envelope_t
+    for j, d in enumerate(designs):
+        e = res.envelope[d].astype(float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns after divergence
+            q = np.nanpercentile(e, [0, 5, 50, 95, 100], axis=0)
+        for i, name in enumerate(("roll", "pitch", "yaw")):
+            ax = axes[i, j]
+            ax.fill_between(t, q[0, :, i], q[4, :, i], color="C0", alpha=0.15, lw=0,
+                            label="min-max")
+            ax.fill_between(t, q[1, :, i], q[3, :, i], color="C0", alpha=0.35, lw=0,
+                            label="5-95 %")
+            ax.plot(t, q[2, :, i], color="C0", lw=1.0, label="median")
+            ax.grid(True, alpha=0.3)
+            if j == 0:
+                ax.set_ylabel(f"{name} (deg)")
+            if i == 0:
+                n_pass = sum(r["passed"] for r in res.table(d))
+                ax.set_title(f"{d}: {n_pass}/{len(res.table(d))} pass")
+        axes[-1, j].set_xlabel("time (s)")
+    axes[0, 0].legend(loc="upper right", fontsize=8)
+    fig.suptitle(f"campaign {res.campaign.name}: {res.campaign.flights} flights per design, "
+                 f"{res.campaign.sampling} seed {res.campaign.seed}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_outputs(res: CampaignResult, out: Path, gains_files: dict[str, Path],
+                  params_file: str | None = None, plots: bool = True) -> dict:
+    """Write the table, envelope, worst-case scenarios and ``summary.json``; return the
+    summary."""
+    c = res.campaign
+    out.mkdir(parents=True, exist_ok=True)
+    write_table(res.rows, out / "flights.csv")
+    np.savez_compressed(out / "envelope.npz", t=res.envelope_t,
+                        **{d: e for d, e in res.envelope.items()})
+    if plots:
+        plot_envelope(res, out / "envelope.png")
+    samples = {r["flight"]: r for r in sample_flights(c)}
+    wdir = out / "worst"
+    wdir.mkdir(exist_ok=True)
+    designs: dict[str, Any] = {}
+    first_worst = None
+    for d in c.designs:
+        rows = res.table(d)
+        n_pass = sum(r["passed"] for r in rows)
+        fails: dict[str, int] = {}
+        for r in rows:
+            for f in filter(None, r["failed"].split(";")):
+                fails[f] = fails.get(f, 0) + 1
+        worst = []
+        for rank, r in enumerate(worst_flights(rows, c.worst), 1):
+            doc = scenario_doc(c, samples[r["flight"]])
+            path = wdir / f"{d}-{rank}-flight{r['flight']:05d}.toml"
+            cmd = (f"hil-sim --scenario {path} --gains {gains_files[d]} --controllers "
+                   f"{DESIGNS[d][0]} --no-envelope --out {out / 'rerun' / path.stem}"
+                   + (f" --params {params_file}" if params_file else ""))
+            header = (f"Worst flight {rank} of design '{d}' in campaign '{c.name}' "
+                      f"(severity {r['severity']:.3g}, failed: {r['failed'] or 'none'}).\n"
+                      f"Rerun alone, to the same figures:\n  {cmd}")
+            text = scenario_toml(doc, header)
+            path.write_text(text)
+            if first_worst is None:
+                first_worst = text
+            worst.append({"rank": rank, "flight": r["flight"], "file": str(path),
+                          "command": cmd, "severity": _jsonable(r["severity"]),
+                          "failed": r["failed"],
+                          "sample": {k: r[k] for k in SAMPLE_COLUMNS},
+                          "figures": {k: _jsonable(r[k]) for k in FIGURE_COLUMNS}})
+        peak = np.array([max(r["peak_roll_dev_deg"] or 0.0, r["peak_pitch_dev_deg"] or 0.0)
+                         for r in rows if not r["diverged"]])
+        designs[d] = {
+            "law": DESIGNS[d][0], "gains": DESIGNS[d][1], "gains_file": str(gains_files[d]),
+            "flights": len(rows), "passed": n_pass, "pass_rate": n_pass / len(rows),
+            "diverged": sum(r["diverged"] for r in rows), "failures_by_criterion": fails,
+            "peak_attitude_dev_deg": ({"p50": float(np.percentile(peak, 50)),
+                                       "p95": float(np.percentile(peak, 95)),
+                                       "max": float(peak.max())} if peak.size else None),
+            "worst": worst,
+        }
+    if first_worst is not None:
+        (out / "worst.toml").write_text(first_worst)
+    n_flights = len(res.rows)
+    summary = {
+        "campaign": {"name": c.name, "description": c.description, "file": c.source_file,
+                     "flights_per_design": c.flights, "designs": list(c.designs),
+                     "sampling": c.sampling, "seed": c.seed, "duration_s": c.duration,
+                     "chunk": c.chunk, "mode": c.mode, "altitude_m": c.altitude,
+                     "box": {k: list(v) for k, v in c.box.items()}, "noise": c.noise,
+                     "criteria": c.criteria},
+        "designs": designs,
+        "speed": {"executor": res.executor, "wall_s": res.wall_s, "flights": n_flights,
+                  "flights_per_s": n_flights / res.wall_s,
+                  "sim_s_per_wall_s": n_flights * c.duration / res.wall_s,
+                  "vehicle_steps_per_s": res.vehicle_steps / res.wall_s},
+        "files": {"table": "flights.csv", "envelope": ["envelope.png", "envelope.npz"],
+                  "worst": "worst/*.toml (worst.toml: the first design's worst flight)"},
+    }
+    from controller.design import write_json_atomic
+
+    write_json_atomic(out / "summary.json", summary)
+    return summary
+
+
+# ----------------------------------------------------------------------------------- CLI
+
+def _design_docs(designs, params, gains_path: Path, out: Path) -> tuple[dict, dict]:
+    """Gains documents per design, and the files holding them (copied into ``out``)."""
+    from controller.design import (
+        design_attitude,
+        gains_document,
+        load_gains,
+        write_json_atomic,
+    )
+
+    if gains_path.exists():
+        base = load_gains(gains_path)
+    else:
+        print(f"hil-sim campaign: no gains file {gains_path}; running the design (hil-design) "
+              "first", file=sys.stderr)
+        base = gains_document(design_attitude(params), params)
+        write_json_atomic(gains_path, base)
+    docs, files = {}, {}
+    out.mkdir(parents=True, exist_ok=True)
+    robust_file = out / "gains_h2hinf.json"
+    shutil.copyfile(gains_path, robust_file)
+    for d in designs:
+        if d == "h2hinf_nominal":
+            print("hil-sim campaign: designing the nominal (non-robust) H2/H-infinity gains",
+                  file=sys.stderr)
+            docs[d] = gains_document(design_attitude(params, robust=False), params)
+            files[d] = out / "gains_h2hinf_nominal.json"
+            write_json_atomic(files[d], docs[d])
+        else:
+            docs[d] = base
+            files[d] = robust_file
+    return docs, files
+
+
+def campaign_main(argv: list[str] | None = None) -> int:
+    """``hil-sim campaign [CAMPAIGN] [options]``; returns the exit status."""
+    ap = argparse.ArgumentParser(
+        prog="hil-sim campaign",
+        description="Monte Carlo clearance: fly a campaign's sampled flights with each design "
+                    "on the batched plant and write flights.csv, envelope plots, summary.json "
+                    "and the worst flights as scenario files.")
+    ap.add_argument("campaign", nargs="?", default="default",
+                    help="campaign name (plant/campaigns/NAME.toml) or TOML file")
+    ap.add_argument("--out", default=None, help="output folder (default runs/campaign-<time>)")
+    ap.add_argument("--params", help="vehicle parameter file (default: the paper's)")
+    ap.add_argument("--gains", default="saucer_gains.json",
+                    help="gains file from hil-design (designed now if it does not exist)")
+    ap.add_argument("--flights", type=int, help="override campaign.flights (per design)")
+    ap.add_argument("--duration", type=float, help="override campaign.duration (s)")
+    ap.add_argument("--seed", type=int, help="override campaign.seed")
+    ap.add_argument("--sampling", choices=("lhs", "random"), help="override campaign.sampling")
+    ap.add_argument("--designs", help="override campaign.designs, comma-separated "
+                    f"({', '.join(DESIGNS)})")
+    ap.add_argument("--chunk", type=int, help="override campaign.chunk (flights per batch)")
+    ap.add_argument("--dask", nargs="?", const="local", default=None, metavar="ADDRESS",
+                    help="run on a Dask cluster: a local one (127.0.0.1, 2 workers) when no "
+                         "ADDRESS is given, else the scheduler at ADDRESS")
+    ap.add_argument("--no-plots", action="store_true", help="skip envelope.png")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+
+    from controller.design import GainsError
+    from plant.params import ParameterError, load_params
+
+    try:
+        c = load_campaign(a.campaign)
+        over: dict[str, Any] = {}
+        for key in ("flights", "duration", "seed", "sampling", "chunk"):
+            if getattr(a, key) is not None:
+                over[key] = getattr(a, key)
+        if a.designs:
+            over["designs"] = [d.strip() for d in a.designs.split(",") if d.strip()]
+        if over:
+            doc = tomllib.loads(Path(c.source_file).read_text())
+            doc.setdefault("campaign", {}).update(over)
+            c = parse_campaign(doc, c.source_file)
+        params = load_params(a.params)
+    except (CampaignError, ParameterError, FileNotFoundError) as exc:
+        print(f"hil-sim campaign: {exc}", file=sys.stderr)
+        return 2
+    out = Path(a.out) if a.out else Path("runs") / time.strftime("campaign-%Y%m%d-%H%M%S")
+    try:
+        docs, files = _design_docs(c.designs, params, Path(a.gains), out)
+    except GainsError as exc:
+        print(f"hil-sim campaign: {exc}", file=sys.stderr)
+        return 2
+    res = run_campaign(c, params, docs, dask=a.dask,
+                       progress=not a.no_progress and sys.stderr.isatty())
+    s = write_outputs(res, out, files, a.params, plots=not a.no_plots)
+    sp = s["speed"]
+    print(f"campaign {c.name}: {sp['flights']} flights of {c.duration:g} s "
+          f"({c.flights} samples x {len(c.designs)} designs) in {sp['wall_s']:.1f} s on "
+          f"{res.executor}: {sp['flights_per_s']:.2f} flights/s, "
+          f"{sp['sim_s_per_wall_s']:.0f} simulated s per wall s, "
+          f"{sp['vehicle_steps_per_s'] / 1e6:.2f} M vehicle-steps/s")
+    for d, ds in s["designs"].items():
+        w = ds["worst"][0] if ds["worst"] else None
+        print(f"  {d:>15}: pass {ds['passed']}/{ds['flights']} ({100 * ds['pass_rate']:.1f} %), "
+              f"diverged {ds['diverged']}"
+              + (f"; worst flight {w['flight']} ({w['failed'] or 'passed'})" if w else ""))
+    print(f"wrote {out}/flights.csv, summary.json, envelope.png, worst.toml, worst/")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(campaign_main())

@@ -1,0 +1,581 @@
+"""One MAVLink 2 link on any pymavlink connection string, with counters and lost-link detection.
+
+The transport is opened by ``pymavlink.mavutil.mavlink_connection``, so the grammar is exactly
+mavutil's: ``tcp:HOST:PORT`` (client), ``tcpin:HOST:PORT`` (server), ``udpin:HOST:PORT``,
+``udpout:HOST:PORT``, ``udp:...``, or a serial device (``/dev/ttyUSB0`` with ``baud``, or
+``/dev/ttyUSB0,921600``). An empty host (``tcpin::4560``) binds 127.0.0.1, as does every socket
+this module opens unless an address is named.
+
+:class:`Link` then reads the raw bytes from mavutil's socket or serial port itself and decodes
+them with its own ``MAVLink.parse_buffer``: mavutil's own ``recv`` paths cannot be used because
+its ``tcp:`` client prints "EOF on TCP socket" forever without raising after the server closes,
+and its ``tcpin:`` server never notices a client that closed cleanly. Here both are detected: the
+client reconnects every ``reconnect_interval_s``, the server accepts the next client.
+
+Every frame is accounted for in :meth:`Link.counters`: accepted, or dropped as ``bad_crc``,
+``malformed`` (truncated, bad header), ``unknown_id``, ``invalid`` (a field NaN/Inf/out of
+range, see :func:`hil.wire.validate`), or ``wrong_sysid``. After a bad frame the parser re-scans
+from the byte after its start, so a truncated frame does not swallow the good frame behind it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import select
+import socket
+import time
+from collections.abc import Callable
+from typing import Any
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from hil.wire import mavlink2, validate  # noqa: E402
+
+__all__ = ["Link", "LinkError"]
+
+log = logging.getLogger(__name__)
+
+_MAGICS = (mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2)
+_PARSER_IDLE_LENGTH = mavlink2.HEADER_LEN_V1 + 2
+_READ_SIZE = 65536
+_TX_BUFFER_MAX = 256 * 1024  # bytes queued on a stream socket before new frames are dropped
+_UDP_PEER_TIMEOUT_S = 30.0
+_CONNECT_TIMEOUT_S = 2.0
+
+COUNTER_NAMES = (
+    "rx_bytes",
+    "rx_frames",
+    "drop_bad_crc",
+    "drop_malformed",
+    "drop_unknown_id",
+    "drop_invalid",
+    "drop_wrong_sysid",
+    "garbage_bytes",
+    "tx_frames",
+    "tx_bytes",
+    "tx_dropped",
+    "connects",
+    "disconnects",
+    "connect_failures",
+)
+
+
+class LinkError(RuntimeError):
+    """A connection string that names no live transport, or a socket that cannot be opened."""
+
+
+def _normalize_url(url: str) -> str:
+    """Bind 127.0.0.1 where the connection string leaves the host empty."""
+    for prefix in ("tcpin:", "udpin:", "udp:", "tcp:", "udpout:"):
+        if url.startswith(prefix) and url[len(prefix) :].startswith(":"):
+            return f"{prefix}127.0.0.1{url[len(prefix):]}"
+    return url
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return socket.gethostbyname(host).startswith("127.")
+    except OSError:
+        return False
+
+
+class Link:
+    """A MAVLink 2 link: ``send(msg)``, non-blocking ``poll(timeout)``, counters, liveness.
+
+    Parameters
+    ----------
+    url : str
+        pymavlink connection string (see module docstring).
+    baud : int
+        Serial baud rate (ignored for sockets).
+    source_system, source_component : int
+        MAVLink ids stamped on sent frames.
+    accept_sysid : callable, optional
+        ``accept_sysid(sysid) -> bool``; frames from other systems are dropped as
+        ``wrong_sysid``. Default: accept all.
+    validator : callable, optional
+        ``validator(msg) -> reason | None``; default :func:`hil.wire.validate`.
+    timeout_s : float
+        Silence (s, wall clock) after which the link counts as lost.
+    reconnect_interval_s : float
+        Time between reconnection attempts of a ``tcp:`` client or a serial port (s).
+    name : str, optional
+        Name used in log lines (default: the url).
+    on_invalid : callable, optional
+        ``on_invalid(msg, reason)`` for each message the validator refused (still dropped), so
+        that a lockstep peer can be answered without using the message.
+
+    Raises
+    ------
+    LinkError
+        If the string names a file or log, or a server socket cannot be bound.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        baud: int = 115200,
+        source_system: int = 1,
+        source_component: int = 1,
+        accept_sysid: Callable[[int], bool] | None = None,
+        validator: Callable[[Any], str | None] | None = validate,
+        timeout_s: float = 1.0,
+        reconnect_interval_s: float = 0.5,
+        name: str | None = None,
+        on_invalid: Callable[[Any, str], None] | None = None,
+    ) -> None:
+        self.url = _normalize_url(url)
+        self.name = name or self.url
+        self.baud = baud
+        self.accept_sysid = accept_sysid
+        self.validator = validator
+        self.on_invalid = on_invalid
+        self.timeout_s = timeout_s
+        self.reconnect_interval_s = reconnect_interval_s
+        self.mav = mavlink2.MAVLink(self, srcSystem=source_system, srcComponent=source_component)
+        self.mav.robust_parsing = True
+        self._counts = dict.fromkeys(COUNTER_NAMES, 0)
+        self.drop_reasons: dict[str, str] = {}  # last reason seen per drop kind
+        self._conn: Any = None
+        self._kind = ""
+        self._client: socket.socket | None = None  # tcpin: the accepted client
+        self._udp_dest: tuple[str, int] | None = None  # udpout: where frames go
+        self._udp_peers: dict[tuple[str, int], float] = {}  # udpin: who spoke, when
+        self._tx = bytearray()
+        self._last_rx = -math.inf
+        self._next_connect = 0.0
+        self._alive_logged = False
+        self._pos = 0  # stream offset of the next parser item, for bad-region accounting
+        self._region: tuple[int, str] | None = None  # (end offset, kind) of a bad region
+        self.peer: Any = None
+        self._open(first=True)
+
+    # ------------------------------------------------------------------ opening and closing
+
+    def _open(self, first: bool = False) -> None:
+        url = self.url
+        stream_client = url.startswith("tcp:") or not (":" in url and not url.startswith("/"))
+        previous = socket.getdefaulttimeout()
+        try:
+            socket.setdefaulttimeout(_CONNECT_TIMEOUT_S)
+            conn = mavutil.mavlink_connection(
+                url, baud=self.baud, retries=0, source_system=self.mav.srcSystem,
+                source_component=self.mav.srcComponent, autoreconnect=False,
+            )  # fmt: skip
+        except Exception as exc:  # noqa: BLE001 - any failure of the transport
+            if first and not stream_client:
+                raise LinkError(f"{self.name}: cannot open: {exc}") from exc
+            self._counts["connect_failures"] += 1
+            if first or self._counts["connect_failures"] in (1, 10) or (
+                self._counts["connect_failures"] % 100 == 0
+            ):
+                log.info("%s: not connected (%s), retrying", self.name, exc)
+            self._conn = None
+            self._next_connect = time.monotonic() + self.reconnect_interval_s
+            return
+        finally:
+            socket.setdefaulttimeout(previous)
+        kind = type(conn).__name__
+        if kind not in ("mavtcp", "mavtcpin", "mavudp", "mavserial"):
+            conn.close()
+            raise LinkError(f"{self.name}: not a live link ({kind}); use tcp, tcpin, udp, serial")
+        self._conn = conn
+        self._kind = kind
+        if kind == "mavudp":
+            if conn.udp_server:
+                self._kind = "udpin"
+            else:
+                self._kind = "udpout"
+                self._udp_dest = conn.destination_addr
+                if _is_loopback(conn.destination_addr[0]):
+                    conn.port.bind(("127.0.0.1", 0))
+        elif kind == "mavtcp":
+            self._kind = "tcp"
+            conn.port.setblocking(False)
+        elif kind == "mavtcpin":
+            self._kind = "tcpin"
+        else:
+            self._kind = "serial"
+        if self._kind in ("tcp", "serial", "udpout", "udpin"):
+            self._on_connect()
+        log.info("%s: opened (%s)", self.name, self._kind)
+
+    def _on_connect(self) -> None:
+        self._counts["connects"] += 1
+        self._reset_parser()
+
+    def _on_disconnect(self, why: str) -> None:
+        self._counts["disconnects"] += 1
+        self._flush_parser_at_eof()
+        self._tx.clear()
+        log.warning("%s: disconnected (%s)", self.name, why)
+        if self._kind == "tcpin":
+            if self._client is not None:
+                self._client.close()
+            self._client = None
+            self.peer = None
+            return
+        try:
+            self._conn.close()
+        except Exception:  # noqa: BLE001
+            pass
+        self._conn = None
+        self._next_connect = time.monotonic() + self.reconnect_interval_s
+
+    def close(self) -> None:
+        """Close the transport (idempotent)."""
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._conn is not None:
+            try:
+                self._conn.close()
+            except Exception:  # noqa: BLE001
+                pass
+            self._conn = None
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def kind(self) -> str:
+        """Transport: ``tcp``, ``tcpin``, ``udpin``, ``udpout`` or ``serial``."""
+        return self._kind
+
+    @property
+    def connected(self) -> bool:
+        """True if bytes can flow now (a tcpin server needs a client for that)."""
+        if self._conn is None:
+            return False
+        if self._kind == "tcpin":
+            return self._client is not None
+        return True
+
+    def silence_s(self) -> float:
+        """Wall-clock seconds since the last accepted message (inf if none yet)."""
+        return time.monotonic() - self._last_rx
+
+    def is_alive(self) -> bool:
+        """True if connected and a valid message arrived within ``timeout_s``."""
+        return self.connected and self.silence_s() <= self.timeout_s
+
+    def counters(self) -> dict[str, int]:
+        """Copy of the frame and connection counters (see ``COUNTER_NAMES``)."""
+        return dict(self._counts)
+
+    def log_counters(self, level: int = logging.INFO) -> None:
+        """Log the counters on one line."""
+        parts = " ".join(f"{k}={v}" for k, v in self._counts.items() if v)
+        log.log(level, "%s: %s", self.name, parts or "no traffic")
+
+    # ------------------------------------------------------------------ sending
+
+    def send(self, msg: Any) -> bool:
+        """Encode and send one message; False if it could not be queued (counted)."""
+        try:
+            self.mav.send(msg)
+        except Exception as exc:  # noqa: BLE001 - a bad field must not take the process down
+            self._counts["tx_dropped"] += 1
+            log.error("%s: cannot send %s: %s", self.name, msg.get_type(), exc)
+            return False
+        return True
+
+    def write(self, buf: bytes | bytearray) -> None:
+        """Transport write, called by ``self.mav.send`` (the MAVLink object's file)."""
+        if not self.connected:
+            self._counts["tx_dropped"] += 1
+            return
+        try:
+            if self._kind in ("tcp", "tcpin"):
+                if len(self._tx) > _TX_BUFFER_MAX:
+                    self._counts["tx_dropped"] += 1
+                    return
+                self._tx += buf
+                self._flush_tx()
+            elif self._kind == "udpout":
+                self._conn.port.sendto(buf, self._udp_dest)
+            elif self._kind == "udpin":
+                now = time.monotonic()
+                peers = [a for a, t in self._udp_peers.items() if now - t < _UDP_PEER_TIMEOUT_S]
+                if not peers and self._udp_peers:
+                    peers = [max(self._udp_peers, key=self._udp_peers.get)]
+                if not peers:
+                    self._counts["tx_dropped"] += 1
+                    return
+                for addr in peers:
+                    self._conn.port.sendto(buf, addr)
+            else:
+                self._conn.port.write(bytes(buf))
+        except (BlockingIOError, InterruptedError):
+            self._counts["tx_dropped"] += 1
+            return
+        except OSError as exc:
+            self._counts["tx_dropped"] += 1
+            if self._kind in ("tcp", "tcpin", "serial"):
+                self._on_disconnect(f"write: {exc}")
+            return
+        except Exception as exc:  # noqa: BLE001 - pyserial raises its own exceptions
+            self._counts["tx_dropped"] += 1
+            self._on_disconnect(f"write: {exc}")
+            return
+        self._counts["tx_frames"] += 1
+        self._counts["tx_bytes"] += len(buf)
+
+    def _stream_socket(self) -> socket.socket | None:
+        if self._kind == "tcpin":
+            return self._client
+        if self._kind == "tcp" and self._conn is not None:
+            return self._conn.port
+        return None
+
+    def _flush_tx(self) -> None:
+        sock = self._stream_socket()
+        while self._tx and sock is not None:
+            try:
+                sent = sock.send(self._tx)
+            except (BlockingIOError, InterruptedError):
+                return
+            if sent <= 0:
+                return
+            del self._tx[:sent]
+
+    # ------------------------------------------------------------------ receiving
+
+    def poll(self, timeout: float = 0.0) -> list[Any]:
+        """Validated messages that arrived, waiting at most ``timeout`` s for the first one.
+
+        Never raises on network input: bad frames are counted and dropped. Handles
+        reconnection (``tcp:``, serial) and new clients (``tcpin:``) on the way.
+        """
+        deadline = time.monotonic() + max(0.0, timeout)
+        out: list[Any] = []
+        while True:
+            self._maintain()
+            self._read_available(out)
+            remaining = deadline - time.monotonic()
+            if out or remaining <= 0:
+                return out
+            fds = self._wait_fds()
+            if not fds:
+                time.sleep(min(remaining, 0.05))
+                continue
+            try:
+                select.select(fds, [], [], remaining)
+            except (OSError, ValueError):
+                time.sleep(min(remaining, 0.01))
+
+    def _wait_fds(self) -> list[Any]:
+        if self._conn is None:
+            return []
+        if self._kind == "tcpin":
+            fds = [self._conn.listen]
+            if self._client is not None:
+                fds.append(self._client)
+            return fds
+        if self._kind == "serial":
+            return [self._conn.fd] if self._conn.fd is not None else []
+        return [self._conn.port]
+
+    def _maintain(self) -> None:
+        now = time.monotonic()
+        if self._conn is None:
+            if now >= self._next_connect:
+                self._open()
+            return
+        if self._kind == "tcpin":
+            self._accept()
+        if self._tx:
+            self._flush_tx()
+        alive = self.is_alive()
+        if alive != self._alive_logged:
+            self._alive_logged = alive
+            if alive:
+                log.info("%s: link up", self.name)
+            elif self.connected:
+                log.warning("%s: link lost (silent %.1f s)", self.name, self.silence_s())
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, addr = self._conn.listen.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                log.error("%s: accept failed: %s", self.name, exc)
+                return
+            if self._client is not None:
+                log.warning("%s: new client %s replaces %s", self.name, addr, self.peer)
+                self._on_disconnect("replaced by a new client")
+            client.setblocking(False)
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._client = client
+            self.peer = addr
+            self._on_connect()
+            log.info("%s: client %s connected", self.name, addr)
+
+    def _read_available(self, out: list[Any]) -> None:
+        if not self.connected:
+            return
+        for _ in range(64):  # bounded, so a flood cannot starve the caller
+            try:
+                if self._kind in ("tcp", "tcpin"):
+                    sock = self._stream_socket()
+                    data = sock.recv(_READ_SIZE)
+                    if not data:
+                        self._on_disconnect("EOF")
+                        return
+                elif self._kind in ("udpin", "udpout"):
+                    data, addr = self._conn.port.recvfrom(_READ_SIZE)
+                    self._note_udp_peer(addr)
+                else:
+                    waiting = self._conn.port.in_waiting
+                    if not waiting:
+                        return
+                    data = self._conn.port.read(waiting)
+            except (BlockingIOError, InterruptedError):
+                return
+            except ConnectionRefusedError:  # ICMP from a udpout peer that is not listening
+                return
+            except OSError as exc:
+                self._on_disconnect(f"read: {exc}")
+                return
+            except Exception as exc:  # noqa: BLE001 - pyserial's SerialException
+                self._on_disconnect(f"read: {exc}")
+                return
+            if not data:
+                return
+            self._counts["rx_bytes"] += len(data)
+            self._feed(data, out)
+
+    def _note_udp_peer(self, addr: tuple[str, int]) -> None:
+        self.peer = addr
+        if self._kind == "udpin":
+            self._udp_peers[addr] = time.monotonic()
+        elif addr != self._udp_dest:
+            # Answer the ground station on whatever address it sent from (as PX4 does).
+            log.info("%s: peer answers from %s, sending there", self.name, addr)
+            self._udp_dest = addr
+
+    # ------------------------------------------------------------------ parsing
+
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = _PARSER_IDLE_LENGTH
+        self._pos = 0
+        self._region = None
+
+    def _flush_parser_at_eof(self) -> None:
+        leftover = self.mav.buf_len()
+        if self._region is not None:
+            self._drop(self._region[1], "region open at end of stream")
+        elif leftover and self.mav.buf[self.mav.buf_index] in _MAGICS:
+            self._drop("malformed", f"truncated frame at end of stream ({leftover} bytes)")
+        self._reset_parser()
+
+    def _drop(self, kind: str, reason: str) -> None:
+        self._counts["drop_" + kind] += 1
+        self.drop_reasons[kind] = reason
+        log.debug("%s: dropped (%s) %s", self.name, kind, reason)
+
+    def _feed(self, data: bytes, out: list[Any]) -> None:
+        items = self.mav.parse_buffer(data)
+        while items:
+            items = self._classify(items, out)
+
+    def _classify(self, items: list[Any], out: list[Any]) -> list[Any] | None:
+        """Account for parsed items in order; on a bad frame, re-scan and return the new items."""
+        for k, m in enumerate(items):
+            start = self._pos
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                if m.data and m.data[0] in _MAGICS:
+                    self._open_region(start, len(m.data), m.reason)
+                    return self._rescan(m, items[k + 1 :])
+                self._counts["garbage_bytes"] += len(m.data)
+                self._pos += len(m.data)
+                continue
+            length = len(m._msgbuf)
+            if kind.startswith("UNKNOWN_"):
+                if not self._next_byte_is_boundary(items, k):
+                    self._open_region(start, length, "unknown id with no frame behind it")
+                    return self._rescan(m, items[k + 1 :])
+                self._close_region(start)
+                self._pos += length
+                self._drop("unknown_id", kind)
+                continue
+            self._close_region(start)
+            self._pos += length
+            sysid = m.get_srcSystem()
+            if self.accept_sysid is not None and not self.accept_sysid(sysid):
+                self._drop("wrong_sysid", f"{kind} from system {sysid}")
+                continue
+            if self.validator is not None:
+                try:
+                    reason = self.validator(m)
+                except Exception as exc:  # noqa: BLE001 - a validator bug must not crash us
+                    reason = f"validator failed: {exc}"
+                if reason is not None:
+                    self._drop("invalid", f"{kind}: {reason}")
+                    if self.on_invalid is not None:
+                        self.on_invalid(m, reason)
+                    continue
+            self._counts["rx_frames"] += 1
+            self._last_rx = time.monotonic()
+            out.append(m)
+        return None
+
+    def _next_byte_is_boundary(self, items: list[Any], k: int) -> bool:
+        if k + 1 < len(items):
+            nxt = items[k + 1]
+            data = nxt.data if nxt.get_type() == "BAD_DATA" else nxt._msgbuf
+            return bool(data) and data[0] in _MAGICS
+        if self.mav.buf_len() == 0:
+            return True
+        return self.mav.buf[self.mav.buf_index] in _MAGICS
+
+    def _open_region(self, start: int, length: int, reason: str) -> None:
+        kind = "malformed" if "CRC" not in reason else "bad_crc"
+        if "unknown id" in reason:
+            kind = "unknown_id"
+        if self._region is not None and start >= self._region[0]:
+            self._drop(self._region[1], self.drop_reasons.get(self._region[1], ""))
+            self._region = None
+        if self._region is None:
+            self._region = (start + length, kind)
+            self.drop_reasons[kind] = reason
+        else:
+            self._region = (max(self._region[0], start + length), self._region[1])
+
+    def _close_region(self, start: int) -> None:
+        if self._region is None:
+            return
+        end, kind = self._region
+        self._region = None
+        if start < end:
+            # A good frame began inside the bad one: the bad one was cut short.
+            self._drop("malformed", "truncated frame (a valid frame starts inside it)")
+        else:
+            self._drop(kind, self.drop_reasons.get(kind, kind))
+
+    def _rescan(self, bad: Any, later: list[Any]) -> list[Any] | None:
+        """Put back everything after the first byte of ``bad`` and parse again."""
+        raw = bad.data if bad.get_type() == "BAD_DATA" else bad._msgbuf
+        rest = bytearray(raw[1:])
+        for m in later:
+            rest += m.data if m.get_type() == "BAD_DATA" else m._msgbuf
+        rest += self.mav.buf[self.mav.buf_index :]
+        self.mav.buf = rest
+        self.mav.buf_index = 0
+        self.mav.expected_length = _PARSER_IDLE_LENGTH
+        self._pos += 1
+        return self.mav.parse_buffer(b"")

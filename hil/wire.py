@@ -1,0 +1,405 @@
+"""Pure conversions between the plant's readings (SI units) and MAVLink messages (PX4 units).
+
+Plant -> FC: :func:`imu_to_hil_sensor`, :func:`gps_to_hil_gps`, :func:`truth_to_hil_state`;
+FC side: :func:`hil_sensor_to_imu`, :func:`hil_gps_to_gps`, :func:`hil_state_to_truth`.
+FC -> plant: :func:`command_to_hil_actuator_controls` and :func:`hil_actuator_controls_to_command`.
+
+Saucer actuator channel map of HIL_ACTUATOR_CONTROLS (configure a real PX4's outputs the same way):
+``controls[0]`` throttle 0..1, ``controls[1]`` roll vane pair, ``controls[2]`` pitch vane pair,
+``controls[3]`` yaw vanes, each -1..1 of full deflection; ``controls[4..15]`` unused (0, ignored).
+``mode`` bit 128 (MAV_MODE_FLAG_SAFETY_ARMED) = armed; ``flags`` bit 0 (value 1) = lockstep.
+
+:func:`validate` checks a decoded message before anyone uses it: NaN, Inf or out-of-range values
+give a reason string (the message is then dropped, never applied).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import pymap3d
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from plant.geodesy import Home, LocalGeodetic  # noqa: E402
+from plant.readings import GpsReading, ImuReading, TruthSample  # noqa: E402
+
+__all__ = [
+    "ActuatorCommand",
+    "FIELDS_ACCEL",
+    "FIELDS_ALL",
+    "FIELDS_BARO",
+    "FIELDS_GYRO",
+    "FIELDS_MAG",
+    "command_to_hil_actuator_controls",
+    "gps_to_hil_gps",
+    "hil_actuator_controls_to_command",
+    "hil_gps_to_gps",
+    "hil_sensor_to_imu",
+    "hil_state_to_truth",
+    "imu_to_hil_sensor",
+    "mavlink2",
+    "truth_to_hil_state",
+    "validate",
+    "validate_command",
+]
+
+G0 = 9.80665  # standard gravity (m/s^2), for the mG fields of HIL_STATE_QUATERNION
+
+FIELDS_ACCEL = 0b111
+FIELDS_GYRO = 0b111000
+FIELDS_MAG = 0b111000000
+FIELDS_BARO = 0b1101000000000  # abs_pressure, pressure_alt, temperature (not diff_pressure)
+FIELDS_ALL = FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG | FIELDS_BARO
+
+ARMED_FLAG = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED  # 128
+LOCKSTEP_FLAG = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP  # 1
+
+UINT16_MAX = 65535
+_WGS84 = pymap3d.Ellipsoid.from_name("wgs84")
+
+# Plausibility bounds of the simulator link (well beyond any flight of the saucer).
+MAX_ACCEL = 500.0  # m/s^2 (about 50 g)
+MAX_GYRO = 100.0  # rad/s
+MAX_MAG = 10.0  # gauss (Earth: about 0.25..0.65)
+PRESSURE_RANGE_HPA = (10.0, 1200.0)
+PRESSURE_ALT_RANGE = (-1_000.0, 30_000.0)  # m
+TEMPERATURE_RANGE = (-90.0, 150.0)  # degC
+ALT_RANGE_MM = (-1_000_000, 50_000_000)  # -1 km .. 50 km
+QUAT_NORM_TOL = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorCommand:
+    """One saucer actuator command as carried by HIL_ACTUATOR_CONTROLS.
+
+    throttle: rotor throttle 0..1; roll, pitch, yaw: vane deflections -1..1 of full;
+    armed: motors allowed to spin; time_usec: simulation time of the sensor sample answered (us).
+    """
+
+    throttle: float
+    roll: float
+    pitch: float
+    yaw: float
+    armed: bool
+    time_usec: int
+
+
+def _deg_e7(deg: float) -> int:
+    return int(round(deg * 1e7))
+
+
+def _clip_int(value: float, lo: int, hi: int) -> int:
+    return int(min(hi, max(lo, round(value))))
+
+
+def imu_to_hil_sensor(
+    imu: ImuReading, *, mag: bool = True, baro: bool = True, sensor_id: int = 0
+) -> mavlink2.MAVLink_hil_sensor_message:
+    """HIL_SENSOR from an IMU reading; accel and gyro are always fresh, mag and baro when asked.
+
+    ``time_usec`` is the simulation time; pressures in hPa, mag in gauss, as PX4 reads them.
+    """
+    fields = FIELDS_ACCEL | FIELDS_GYRO | (FIELDS_MAG if mag else 0) | (FIELDS_BARO if baro else 0)
+    a, w, m = imu.accel, imu.gyro, imu.mag
+    return mavlink2.MAVLink_hil_sensor_message(
+        int(round(imu.time_s * 1e6)),
+        float(a[0]), float(a[1]), float(a[2]),
+        float(w[0]), float(w[1]), float(w[2]),
+        float(m[0]), float(m[1]), float(m[2]),
+        float(imu.abs_pressure), float(imu.diff_pressure),
+        float(imu.pressure_alt), float(imu.temperature),
+        fields, sensor_id,
+    )  # fmt: skip
+
+
+def hil_sensor_to_imu(msg: mavlink2.MAVLink_hil_sensor_message) -> ImuReading:
+    """ImuReading (SI, hPa, gauss, body FRD) from a validated HIL_SENSOR."""
+    return ImuReading(
+        time_s=msg.time_usec * 1e-6,
+        accel=np.array([msg.xacc, msg.yacc, msg.zacc]),
+        gyro=np.array([msg.xgyro, msg.ygyro, msg.zgyro]),
+        mag=np.array([msg.xmag, msg.ymag, msg.zmag]),
+        abs_pressure=float(msg.abs_pressure),
+        diff_pressure=float(msg.diff_pressure),
+        pressure_alt=float(msg.pressure_alt),
+        temperature=float(msg.temperature),
+    )
+
+
+def gps_to_hil_gps(gps: GpsReading, *, gps_id: int = 0) -> mavlink2.MAVLink_hil_gps_message:
+    """HIL_GPS (degE7, mm MSL, cm/s, eph/epv as cm of accuracy, cog cdeg) from a GNSS fix.
+
+    ``cog`` is UINT16_MAX (unknown) below 0.1 m/s of ground speed.
+    """
+    vn, ve, vd = (float(v) for v in gps.vel_ned)
+    speed = math.hypot(vn, ve)
+    cog = UINT16_MAX
+    if speed >= 0.1:
+        cog = _clip_int(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999)
+    return mavlink2.MAVLink_hil_gps_message(
+        int(round(gps.time_s * 1e6)),
+        int(gps.fix_type),
+        _deg_e7(gps.lat_deg),
+        _deg_e7(gps.lon_deg),
+        int(round(gps.alt_m * 1000.0)),
+        _clip_int(gps.eph_m * 100.0, 0, UINT16_MAX),
+        _clip_int(gps.epv_m * 100.0, 0, UINT16_MAX),
+        _clip_int(speed * 100.0, 0, UINT16_MAX - 1),
+        _clip_int(vn * 100.0, -32768, 32767),
+        _clip_int(ve * 100.0, -32768, 32767),
+        _clip_int(vd * 100.0, -32768, 32767),
+        cog,
+        _clip_int(gps.satellites_visible, 0, 255),
+        gps_id,
+    )
+
+
+def hil_gps_to_gps(msg: mavlink2.MAVLink_hil_gps_message) -> GpsReading:
+    """GpsReading (deg, m MSL, m/s NED, accuracies in m) from a validated HIL_GPS."""
+    return GpsReading(
+        time_s=msg.time_usec * 1e-6,
+        lat_deg=msg.lat * 1e-7,
+        lon_deg=msg.lon * 1e-7,
+        alt_m=msg.alt * 1e-3,
+        vel_ned=np.array([msg.vn, msg.ve, msg.vd], dtype=float) * 0.01,
+        eph_m=msg.eph * 0.01,
+        epv_m=msg.epv * 0.01,
+        fix_type=int(msg.fix_type),
+        satellites_visible=int(msg.satellites_visible),
+    )
+
+
+def truth_to_hil_state(truth: TruthSample) -> mavlink2.MAVLink_hil_state_quaternion_message:
+    """HIL_STATE_QUATERNION (ground truth: quaternion, rad/s, degE7, mm, cm/s, mG)."""
+    v = truth.vel_ned
+    acc = truth.accel_body
+    airspeed = _clip_int(truth.airspeed * 100.0, 0, UINT16_MAX)
+    return mavlink2.MAVLink_hil_state_quaternion_message(
+        int(round(truth.time_s * 1e6)),
+        [float(q) for q in truth.quat],
+        float(truth.rates[0]), float(truth.rates[1]), float(truth.rates[2]),
+        _deg_e7(truth.lat_deg), _deg_e7(truth.lon_deg), int(round(truth.alt_m * 1000.0)),
+        _clip_int(v[0] * 100.0, -32768, 32767),
+        _clip_int(v[1] * 100.0, -32768, 32767),
+        _clip_int(v[2] * 100.0, -32768, 32767),
+        airspeed, airspeed,
+        _clip_int(acc[0] / G0 * 1000.0, -32768, 32767),
+        _clip_int(acc[1] / G0 * 1000.0, -32768, 32767),
+        _clip_int(acc[2] / G0 * 1000.0, -32768, 32767),
+    )  # fmt: skip
+
+
+@functools.lru_cache(maxsize=8)
+def _local(origin: Home) -> LocalGeodetic:
+    return LocalGeodetic(origin)
+
+
+def hil_state_to_truth(
+    msg: mavlink2.MAVLink_hil_state_quaternion_message, origin: Home
+) -> TruthSample:
+    """TruthSample from a validated HIL_STATE_QUATERNION; ``pos_ned`` is about ``origin``.
+
+    Quantized as the wire carries it: about 1 cm in position, 1 cm/s in velocity.
+    """
+    lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
+    q = np.array(msg.attitude_quaternion, dtype=float)
+    q /= np.linalg.norm(q)
+    n, e, d = _local(origin).to_ned(lat, lon, alt)  # pymap3d to second order (hot path)
+    return TruthSample(
+        time_s=msg.time_usec * 1e-6,
+        quat=q,
+        rates=np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float),
+        pos_ned=np.array([n, e, d], dtype=float),
+        vel_ned=np.array([msg.vx, msg.vy, msg.vz], dtype=float) * 0.01,
+        lat_deg=lat,
+        lon_deg=lon,
+        alt_m=alt,
+        accel_body=np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float) * (G0 / 1000.0),
+        airspeed=msg.true_airspeed * 0.01,
+    )
+
+
+def validate_command(cmd: ActuatorCommand) -> str | None:
+    """Reason why ``cmd`` is not a valid saucer command, or None if it is."""
+    for name in ("throttle", "roll", "pitch", "yaw"):
+        value = getattr(cmd, name)
+        if not math.isfinite(value):
+            return f"{name} not finite ({value})"
+    if not 0.0 <= cmd.throttle <= 1.0:
+        return f"throttle {cmd.throttle} outside [0, 1]"
+    for name in ("roll", "pitch", "yaw"):
+        if not -1.0 <= getattr(cmd, name) <= 1.0:
+            return f"{name} {getattr(cmd, name)} outside [-1, 1]"
+    if cmd.time_usec < 0:
+        return f"time_usec {cmd.time_usec} negative"
+    return None
+
+
+def command_to_hil_actuator_controls(
+    cmd: ActuatorCommand, *, lockstep: bool = True
+) -> mavlink2.MAVLink_hil_actuator_controls_message:
+    """HIL_ACTUATOR_CONTROLS in the saucer channel map, with the armed and lockstep bits.
+
+    Raises
+    ------
+    ValueError
+        If the command is not finite or out of range (see :func:`validate_command`).
+    """
+    reason = validate_command(cmd)
+    if reason is not None:
+        raise ValueError(f"invalid actuator command: {reason}")
+    controls = [float(cmd.throttle), float(cmd.roll), float(cmd.pitch), float(cmd.yaw)]
+    controls += [0.0] * 12
+    return mavlink2.MAVLink_hil_actuator_controls_message(
+        int(cmd.time_usec),
+        controls,
+        ARMED_FLAG if cmd.armed else 0,
+        LOCKSTEP_FLAG if lockstep else 0,
+    )
+
+
+def hil_actuator_controls_to_command(
+    msg: mavlink2.MAVLink_hil_actuator_controls_message,
+) -> ActuatorCommand:
+    """ActuatorCommand from a validated HIL_ACTUATOR_CONTROLS (channels 0..3; others ignored)."""
+    c = msg.controls
+    return ActuatorCommand(
+        throttle=float(c[0]),
+        roll=float(c[1]),
+        pitch=float(c[2]),
+        yaw=float(c[3]),
+        armed=bool(msg.mode & ARMED_FLAG),
+        time_usec=int(msg.time_usec),
+    )
+
+
+def is_lockstep(msg: mavlink2.MAVLink_hil_actuator_controls_message) -> bool:
+    """True if the sender asks for lockstep (flags bit 0)."""
+    return bool(msg.flags & LOCKSTEP_FLAG)
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation
+
+
+def _check_finite_range(msg: object, names: tuple[str, ...], limit: float) -> str | None:
+    for name in names:
+        value = getattr(msg, name)
+        if not math.isfinite(value):
+            return f"{name} not finite ({value})"
+        if abs(value) > limit:
+            return f"{name} {value} beyond +-{limit}"
+    return None
+
+
+def _check_between(name: str, value: float, bounds: tuple[float, float]) -> str | None:
+    if not math.isfinite(value):
+        return f"{name} not finite ({value})"
+    if not bounds[0] <= value <= bounds[1]:
+        return f"{name} {value} outside [{bounds[0]}, {bounds[1]}]"
+    return None
+
+
+def _check_latlon(msg: object) -> str | None:
+    if not -900_000_000 <= msg.lat <= 900_000_000:
+        return f"lat {msg.lat} degE7 out of range"
+    if not -1_800_000_000 <= msg.lon <= 1_800_000_000:
+        return f"lon {msg.lon} degE7 out of range"
+    if not ALT_RANGE_MM[0] <= msg.alt <= ALT_RANGE_MM[1]:
+        return f"alt {msg.alt} mm out of range"
+    return None
+
+
+def _validate_hil_sensor(msg: mavlink2.MAVLink_hil_sensor_message) -> str | None:
+    reason = (
+        _check_finite_range(msg, ("xacc", "yacc", "zacc"), MAX_ACCEL)
+        or _check_finite_range(msg, ("xgyro", "ygyro", "zgyro"), MAX_GYRO)
+    )
+    if reason:
+        return reason
+    if msg.fields_updated & FIELDS_MAG:
+        reason = _check_finite_range(msg, ("xmag", "ymag", "zmag"), MAX_MAG)
+        if reason:
+            return reason
+    if msg.fields_updated & FIELDS_BARO:
+        reason = (
+            _check_between("abs_pressure", msg.abs_pressure, PRESSURE_RANGE_HPA)
+            or _check_between("pressure_alt", msg.pressure_alt, PRESSURE_ALT_RANGE)
+            or _check_between("temperature", msg.temperature, TEMPERATURE_RANGE)
+        )
+        if reason:
+            return reason
+    if not math.isfinite(msg.diff_pressure):
+        return f"diff_pressure not finite ({msg.diff_pressure})"
+    return None
+
+
+def _validate_hil_gps(msg: mavlink2.MAVLink_hil_gps_message) -> str | None:
+    if msg.fix_type > 8:
+        return f"fix_type {msg.fix_type} unknown"
+    if msg.fix_type >= 2:
+        return _check_latlon(msg)
+    return None
+
+
+def _validate_hil_state(msg: mavlink2.MAVLink_hil_state_quaternion_message) -> str | None:
+    q = msg.attitude_quaternion
+    if not all(math.isfinite(v) for v in q):
+        return f"attitude_quaternion not finite ({list(q)})"
+    norm = math.sqrt(sum(v * v for v in q))
+    if abs(norm - 1.0) > QUAT_NORM_TOL:
+        return f"attitude_quaternion norm {norm:.3f} is not 1"
+    return _check_finite_range(msg, ("rollspeed", "pitchspeed", "yawspeed"), MAX_GYRO) or (
+        _check_latlon(msg)
+    )
+
+
+def _validate_hil_actuator_controls(
+    msg: mavlink2.MAVLink_hil_actuator_controls_message,
+) -> str | None:
+    c = msg.controls
+    for i in range(4):
+        if not math.isfinite(c[i]):
+            return f"controls[{i}] not finite ({c[i]})"
+    if not 0.0 <= c[0] <= 1.0:
+        return f"controls[0] throttle {c[0]} outside [0, 1]"
+    for i in (1, 2, 3):
+        if not -1.0 <= c[i] <= 1.0:
+            return f"controls[{i}] vane {c[i]} outside [-1, 1]"
+    return None
+
+
+def _validate_no_inf(msg: object) -> str | None:
+    # NaN is MAVLink's "unset" in many messages (COMMAND_LONG params, ...): left to the receiver.
+    for name in msg.get_fieldnames():
+        value = getattr(msg, name)
+        if isinstance(value, float) and math.isinf(value):
+            return f"{name} infinite"
+        if isinstance(value, list) and any(isinstance(v, float) and math.isinf(v) for v in value):
+            return f"{name} infinite"
+    return None
+
+
+_VALIDATORS = {
+    "HIL_SENSOR": _validate_hil_sensor,
+    "HIL_GPS": _validate_hil_gps,
+    "HIL_STATE_QUATERNION": _validate_hil_state,
+    "HIL_ACTUATOR_CONTROLS": _validate_hil_actuator_controls,
+}
+
+
+def validate(msg: object) -> str | None:
+    """Reason why a decoded message must not be used, or None if it may.
+
+    Simulator messages are checked field by field (finite, within physical bounds); any other
+    message is refused only for an infinite float (NaN means "unset" in MAVLink, so the handler
+    of that message decides).
+    """
+    check = _VALIDATORS.get(msg.get_type(), _validate_no_inf)
+    return check(msg)

@@ -1,0 +1,139 @@
+"""Helpers for the end-to-end tests: start the processes on 127.0.0.1 and stop them."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+os.environ["MAVLINK20"] = "1"
+BIN = Path(sys.executable).parent
+
+
+def free_port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def process(args: list[str], env: dict | None = None, log: Path | None = None):
+    """Run a console script of the venv; stop it (SIGTERM, then SIGKILL) at exit."""
+    e = dict(os.environ, MAVLINK20="1", **(env or {}))
+    out = open(log, "w") if log else subprocess.DEVNULL  # noqa: SIM115
+    exe = str(BIN / args[0]) if (BIN / args[0]).exists() else args[0]
+    p = subprocess.Popen([exe, *args[1:]], env=e, stdout=out, stderr=subprocess.STDOUT,
+                         stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        yield p
+    finally:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5)
+        if log:
+            out.close()
+
+
+class GroundClient:
+    """A minimal pymavlink ground station for the tests."""
+
+    def __init__(self, port: int) -> None:
+        from pymavlink import mavutil
+
+        self.mavutil = mavutil
+        self.m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                            source_component=190)
+        self.attitude: list[tuple[float, float, float, float]] = []
+        self.alt: list[tuple[float, float]] = []
+        self.acks: list = []
+        self.heartbeats: list = []
+        self._last_hb = 0.0
+
+    def heartbeat(self) -> None:
+        """A GCS heartbeat (the FC's link-loss failsafe listens for the ground station)."""
+        now = time.time()
+        if now - self._last_hb >= 0.1:
+            self._last_hb = now
+            mav = self.mavutil.mavlink
+            self.m.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def pump(self, seconds: float, until=None) -> bool:
+        t0 = time.time()
+        while time.time() - t0 < seconds:
+            self.heartbeat()
+            msg = self.m.recv_match(blocking=True, timeout=0.05)
+            if msg is None:
+                continue
+            self._note(msg)
+            if until is not None and until(msg):
+                return True
+        return False
+
+    def _note(self, msg) -> None:
+        t = msg.get_type()
+        if t == "ATTITUDE":
+            self.attitude.append((msg.time_boot_ms / 1000.0, math.degrees(msg.roll),
+                                  math.degrees(msg.pitch), math.degrees(msg.yaw)))
+        elif t == "GLOBAL_POSITION_INT":
+            self.alt.append((msg.time_boot_ms / 1000.0, msg.relative_alt / 1000.0))
+        elif t == "COMMAND_ACK":
+            self.acks.append(msg)
+        elif t == "HEARTBEAT":
+            self.heartbeats.append(msg)
+
+    def command(self, cmd: int, *params: float, timeout: float = 10.0):
+        p = (list(params) + [0.0] * 7)[:7]
+        got: list = []
+
+        def is_ack(m) -> bool:
+            if m.get_type() == "COMMAND_ACK" and m.command == cmd:
+                got.append(m)
+                return True
+            return False
+
+        for _ in range(int(timeout / 0.5)):
+            self.m.mav.command_long_send(1, 1, cmd, 0, *p)
+            if self.pump(0.5, is_ack):
+                return got[-1]
+        return None
+
+    def arm_and_takeoff(self, alt: float, timeout: float = 60.0) -> None:
+        from pymavlink import mavutil
+
+        assert self.pump(20, lambda m: m.get_type() == "HEARTBEAT"), "no heartbeat from hil-fc"
+        self.m.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", alt,
+                                  mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+        t0 = time.time()
+        while time.time() - t0 < timeout:
+            ack = self.command(400, 1.0)
+            if ack is not None and ack.result == 0:
+                break
+            time.sleep(0.5)
+        else:
+            raise AssertionError("hil-fc never accepted the arm command")
+        ack = self.command(22, *([float("nan")] * 7))
+        assert ack is not None and ack.result == 0, f"take-off refused: {ack}"
+
+    def attitude_array(self) -> np.ndarray:
+        a = np.array(self.attitude)
+        order = np.argsort(a[:, 0], kind="stable")
+        a = a[order]
+        keep = np.r_[True, np.diff(a[:, 0]) > 0]
+        return a[keep]
+
+
+def have_socat() -> bool:
+    return shutil.which("socat") is not None

@@ -1,0 +1,284 @@
+"""Link layer: counters of bad frames, partial frames, TCP reconnection, UDP peers, serial."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+
+import pytest
+
+from hil.link import Link
+from hil.wire import mavlink2
+
+pytestmark = pytest.mark.timeout(30)
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def encoder(sysid: int = 1, compid: int = 1) -> mavlink2.MAVLink:
+    return mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+
+
+def heartbeat() -> mavlink2.MAVLink_heartbeat_message:
+    return mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
+    )
+
+
+def sensor(xacc: float = 0.0) -> mavlink2.MAVLink_hil_sensor_message:
+    return mavlink2.MAVLink_hil_sensor_message(
+        1000, xacc, 0.0, -9.81, 0.0, 0.0, 0.0, 0.2, 0.0, 0.4, 1013.0, 0.0, 10.0, 15.0, 0x1BFF
+    )
+
+
+def collect(link: Link, n: int, timeout: float = 3.0) -> list:
+    got: list = []
+    end = time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < end:
+        got += link.poll(0.05)
+    return got
+
+
+@pytest.fixture
+def udp_pair():
+    """A udpin Link and a raw UDP socket sending to it."""
+    port = free_port(socket.SOCK_DGRAM)
+    link = Link(f"udpin:127.0.0.1:{port}", name="rx")
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", 0))
+    yield link, lambda b: tx.sendto(bytes(b), ("127.0.0.1", port))
+    tx.close()
+    link.close()
+
+
+def test_counters_reject_bad_crc_truncated_nan_unknown_and_sysid(udp_pair):
+    link, send = udp_pair
+    link.accept_sysid = lambda s: s != 99
+    enc = encoder()
+    good = heartbeat().pack(enc)
+
+    bad_crc = bytearray(heartbeat().pack(enc))
+    bad_crc[-1] ^= 0xFF
+    send(bad_crc + good)  # corrupted CRC, then a good frame in the same datagram
+
+    half = sensor().pack(enc)[:15]
+    send(bytes(half) + good)  # truncated frame, with a good frame right behind it
+
+    send(sensor(xacc=math.nan).pack(enc))  # NaN field
+    send(sensor(xacc=1e6).pack(enc))  # out of range
+
+    unknown = bytearray(heartbeat().pack(enc))
+    unknown[7:10] = (0x42, 0x42, 0x00)  # msgid 0x4242, not in the dialect
+    send(unknown + good)
+
+    send(heartbeat().pack(encoder(sysid=99)))  # wrong system id
+    send(b"\x00\x11garbage" + good)
+
+    got = collect(link, 4)
+    time.sleep(0.1)
+    got += link.poll(0.1)
+    c = link.counters()
+    assert [m.get_type() for m in got] == ["HEARTBEAT"] * 4
+    assert c["rx_frames"] == 4
+    assert c["drop_bad_crc"] == 1
+    assert c["drop_malformed"] == 1
+    assert c["drop_invalid"] == 2
+    assert c["drop_unknown_id"] == 1
+    assert c["drop_wrong_sysid"] == 1
+    assert c["garbage_bytes"] >= 9
+    assert "not finite" in link.drop_reasons["invalid"] or "beyond" in link.drop_reasons["invalid"]
+    link.log_counters()
+
+
+def test_partial_frames_byte_by_byte(udp_pair):
+    link, send = udp_pair
+    enc = encoder()
+    stream = b"".join(heartbeat().pack(enc) for _ in range(3)) + sensor().pack(enc)
+    for i in range(0, len(stream), 5):
+        send(stream[i : i + 5])
+    got = collect(link, 4)
+    assert [m.get_type() for m in got] == ["HEARTBEAT"] * 3 + ["HIL_SENSOR"]
+    assert link.counters()["drop_bad_crc"] == 0
+
+
+def test_poll_is_non_blocking_and_times_out(udp_pair):
+    link, _ = udp_pair
+    t0 = time.monotonic()
+    assert link.poll(0.0) == []
+    assert time.monotonic() - t0 < 0.05
+    t0 = time.monotonic()
+    assert link.poll(0.2) == []
+    assert 0.15 < time.monotonic() - t0 < 0.5
+    assert not link.is_alive()
+
+
+def test_udpin_answers_peer_and_udpout_learns_reply_address():
+    port = free_port(socket.SOCK_DGRAM)
+    server = Link(f"udpin:127.0.0.1:{port}", name="server", source_system=1)
+    client = Link(f"udpout:127.0.0.1:{port}", name="client", source_system=255)
+    try:
+        client.send(heartbeat())
+        assert [m.get_type() for m in collect(server, 1)] == ["HEARTBEAT"]
+        assert server.peer[0] == "127.0.0.1"
+        server.send(heartbeat())  # goes to whoever spoke
+        got = collect(client, 1)
+        assert got and got[0].get_srcSystem() == 1
+        assert client.is_alive()
+        # the client socket is bound to loopback only
+        assert client._conn.port.getsockname()[0] == "127.0.0.1"
+    finally:
+        client.close()
+        server.close()
+
+
+def test_tcp_server_serves_a_reconnecting_client():
+    port = free_port()
+    server = Link(f"tcpin:127.0.0.1:{port}", name="server")
+    try:
+        for round_ in range(3):
+            client = Link(f"tcp:127.0.0.1:{port}", name=f"client{round_}", source_system=2)
+            assert client.connected
+            client.send(heartbeat())
+            got = collect(server, 1)
+            assert [m.get_srcSystem() for m in got] == [2]
+            server.send(heartbeat())
+            assert collect(client, 1)
+            client.close()
+            end = time.monotonic() + 2
+            while server.connected and time.monotonic() < end:
+                server.poll(0.05)
+            assert not server.connected  # EOF noticed, waiting for the next client
+        c = server.counters()
+        assert c["connects"] == 3 and c["disconnects"] == 3
+    finally:
+        server.close()
+
+
+def test_tcp_client_detects_eof_and_reconnects(capfd):
+    port = free_port()
+    server = Link(f"tcpin:127.0.0.1:{port}", name="server")
+    client = Link(f"tcp:127.0.0.1:{port}", name="client", reconnect_interval_s=0.1)
+    try:
+        client.send(heartbeat())
+        assert collect(server, 1)
+        server.close()  # the server goes away: the client must see EOF
+        end = time.monotonic() + 2
+        while client.connected and time.monotonic() < end:
+            client.poll(0.05)
+        assert not client.connected
+        assert client.counters()["disconnects"] == 1
+        for _ in range(5):
+            client.poll(0.05)  # retries, refused: no exception, no print storm
+        server = Link(f"tcpin:127.0.0.1:{port}", name="server2")
+        end = time.monotonic() + 3
+        while not client.connected and time.monotonic() < end:
+            client.poll(0.05)
+        assert client.connected
+        client.send(heartbeat())
+        assert collect(server, 1)
+        assert "EOF on TCP socket" not in capfd.readouterr().out
+    finally:
+        client.close()
+        server.close()
+
+
+def test_tcp_client_started_before_server_connects_later():
+    port = free_port()
+    client = Link(f"tcp:127.0.0.1:{port}", name="early", reconnect_interval_s=0.1)
+    assert not client.connected
+    server = Link(f"tcpin::{port}", name="server")  # empty host binds 127.0.0.1
+    try:
+        assert server._conn.listen.getsockname()[0] == "127.0.0.1"
+        end = time.monotonic() + 3
+        while not client.connected and time.monotonic() < end:
+            client.poll(0.05)
+        assert client.connected
+    finally:
+        client.close()
+        server.close()
+
+
+def test_lost_link_by_silence(udp_pair):
+    link, send = udp_pair
+    link.timeout_s = 0.2
+    send(heartbeat().pack(encoder()))
+    assert collect(link, 1)
+    assert link.is_alive()
+    time.sleep(0.3)
+    link.poll(0.0)
+    assert not link.is_alive()
+    assert link.silence_s() >= 0.3
+
+
+def test_serial_device_on_a_pty():
+    master, slave = os.openpty()
+    try:
+        link = Link(os.ttyname(slave), baud=921600, name="serial")
+        assert link.kind == "serial"
+        os.write(master, heartbeat().pack(encoder(sysid=3)))
+        got = collect(link, 1)
+        assert [m.get_srcSystem() for m in got] == [3]
+        link.send(heartbeat())
+        data = os.read(master, 100)
+        assert data[0] == 0xFD
+        link.close()
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_udpout_answers_the_address_the_peer_sent_from():
+    port = free_port(socket.SOCK_DGRAM)
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # where frames go at first
+    listener.bind(("127.0.0.1", port))
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the GCS answers from here
+    other.bind(("127.0.0.1", 0))
+    other.settimeout(2.0)
+    link = Link(f"udpout:127.0.0.1:{port}", name="fc")
+    try:
+        link.send(heartbeat())
+        listener.settimeout(2.0)
+        _, fc_addr = listener.recvfrom(1000)
+        other.sendto(heartbeat().pack(encoder(sysid=255)), fc_addr)
+        assert collect(link, 1)
+        link.send(heartbeat())
+        data, _ = other.recvfrom(1000)
+        assert data[0] == 0xFD
+    finally:
+        link.close()
+        listener.close()
+        other.close()
+
+
+def test_random_bytes_and_mutated_frames_never_raise():
+    import random
+
+    rng = random.Random(1234)
+    link = Link(f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}", name="fuzz")
+    enc = encoder()
+    frames = [heartbeat().pack(enc), sensor().pack(enc), sensor(xacc=math.nan).pack(enc)]
+    out: list = []
+    try:
+        for _ in range(3000):
+            buf = bytearray(rng.choice(frames))
+            for _ in range(rng.randint(0, 3)):
+                buf[rng.randrange(len(buf))] = rng.randrange(256)
+            if rng.random() < 0.2:
+                buf = buf[: rng.randrange(len(buf))]
+            if rng.random() < 0.1:
+                buf = bytearray(rng.randbytes(rng.randint(1, 300)))
+            link._feed(bytes(buf), out)
+        link._feed(b"".join(frames[:2]) * 3, out)  # the stream recovers
+        c = link.counters()
+        assert all(m.get_type() in ("HEARTBEAT", "HIL_SENSOR") for m in out)
+        assert out[-1].get_type() == "HIL_SENSOR"
+        assert c["rx_frames"] == len(out)
+        assert c["drop_bad_crc"] + c["drop_malformed"] + c["drop_unknown_id"] > 100
+    finally:
+        link.close()
