@@ -68,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="design on the nominal plant only (no uncertainty box)")
     ap.add_argument("--gamma-factor", type=float, help="gamma_inf / H-infinity optimum")
     ap.add_argument("--solver", default="CLARABEL", help="cvxpy solver (default CLARABEL)")
+    ap.add_argument("--catalogue", metavar="PATH",
+                    help="run catalogue (default $SAUCER_CATALOGUE or runs/catalogue.sqlite; "
+                         "'off': none)")
     a = ap.parse_args(argv)
 
     from controller.design import DesignWeights, design_attitude, gains_document, write_json_atomic
@@ -92,6 +95,11 @@ def main(argv: list[str] | None = None) -> int:
     rep.write_text(text + "\n")
     print(text)
     print(f"\nwrote {a.out} and {rep}")
+    from ground_station.catalogue import design_figures, try_record_run
+
+    try_record_run("hil-design", Path(a.out).absolute().parent, params_file=params.source_file,
+                   gains_file=a.out, controller="h2hinf", figures=design_figures(doc),
+                   catalogue=a.catalogue)
     return 0
 
 

@@ -1068,3 +1068,45 @@ class Estimator:
     def healthy(self) -> bool:
         """True when every check of `health` passes (at the latest IMU time)."""
         return bool(self.health()["healthy"])
+
+
+class FlightControllerEstimator:
+    """The :class:`Estimator` behind the duck-typed interface of ``hil-fc``
+    (hil/fc_process.py): ``update_imu(ImuReading)``, ``update_gps(GpsReading, pos_ned)``,
+    ``estimate() -> Estimate | None``, ``healthy() -> bool``, ``reset()``.
+
+    The estimator's home is the first 3D fix (the flight controller's origin too), so nothing
+    is estimated, and arming is refused, before the first fix.
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
+        self._config = config
+        self._est: Estimator | None = None
+        self._last: Estimate | None = None
+
+    def update_imu(self, reading: ImuReading) -> None:
+        if self._est is not None:
+            self._last = self._est.update_imu(reading)
+
+    def update_gps(self, reading: GpsReading, pos_ned=None) -> None:
+        if self._est is None:
+            if reading.fix_type < 3:
+                return
+            self._est = Estimator(Home(reading.lat_deg, reading.lon_deg, reading.alt_m),
+                                  self._config)
+        self._est.update_gps(reading)
+
+    def estimate(self) -> Estimate | None:
+        return self._last if self._est is not None else None
+
+    def healthy(self) -> bool:
+        return self._est is not None and self._last is not None and bool(self._est.healthy)
+
+    def reset(self) -> None:
+        self._est = None
+        self._last = None
+
+
+def make_estimator() -> FlightControllerEstimator:
+    """Factory for ``hil-fc --estimator controller.estimator:make_estimator`` (the default)."""
+    return FlightControllerEstimator()

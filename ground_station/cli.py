@@ -93,9 +93,15 @@ def monitor(args: argparse.Namespace) -> int:
     """Receive, log and display until ``--duration`` s pass or SIGINT/SIGTERM."""
     from ground_station.rerun_view import TelemetryMapper, open_recording
     from ground_station.tlog import TlogWriter
-    from hil.link import Link, LinkError
+    from hil.link import Link, LinkError, listen_url, read_signing_key
     from hil.wire import mavlink2
 
+    try:
+        args.connect = listen_url(args.connect, args.bind)
+        key = read_signing_key(args.signing_key) if args.signing_key else None
+    except (OSError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     tlog_path = out / "flight.tlog"
     rrd_path = Path(args.rrd) if args.rrd else out / "flight.rrd"
@@ -109,6 +115,7 @@ def monitor(args: argparse.Namespace) -> int:
             validator=None,
             timeout_s=3.0,
             name="gcs",
+            signing_key=key,
         )
     except (LinkError, OSError) as err:  # a bad URL or a port in use
         print(f"error: cannot open {args.connect}: {err}", file=sys.stderr)
@@ -255,6 +262,11 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--rrd", help="Rerun recording to save (default DIR/flight.rrd)")
     m.add_argument("--duration", type=float, help="stop after this many seconds")
     m.add_argument("--quiet-link", action="store_true", help="do not send the 1 Hz GCS heartbeat")
+    m.add_argument("--bind", metavar="ADDR",
+                   help="address a listening --connect (udpin:, tcpin:) may bind beyond loopback "
+                        "(default 127.0.0.1 only; see docs/safety.md)")
+    m.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key (32 bytes) shared with hil-fc --signing-key")
     viewer_options(m)
     m.set_defaults(func=monitor)
 
@@ -312,6 +324,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--timeout", type=float, default=60.0, help="time allowed for each phase in s (60)"
     )
     lnd.set_defaults(func=lambda a: takeoff_mod.run_land(a.connect, a.timeout))
+    from ground_station import catalogue, export
+
+    catalogue.add_cli(sub)
+    export.add_cli(sub)
     return parser
 
 

@@ -39,10 +39,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 import plant
 from plant.frames import quat_to_dcm
+from plant.state import N_STATE
+from plant.vehicle import N_DIAG, rk4_inplace
 
 CAMPAIGN_DIR = Path(plant.__file__).resolve().parent / "campaigns"
 CONTROL_HZ = 250
@@ -309,11 +311,23 @@ def scenario_doc(c: Campaign, row: dict[str, Any]) -> dict[str, Any]:
 
 
 def flight_scenario(c: Campaign, row: dict[str, Any]):
-    """The :class:`plant.scenario.Scenario` of one sampled flight (what the engine flies and
-    what :func:`scenario_toml` writes out)."""
-    from plant.scenario import parse_scenario
+    """The :class:`plant.scenario.Scenario` of one sampled flight: what the engine flies, equal
+    to ``parse_scenario`` of :func:`scenario_doc` (and of the file :func:`scenario_toml`
+    writes; the test suite holds them equal), built without re-checking the wind so that a
+    thousand flights do not build a thousand Dryden filters twice."""
+    from plant.scenario import Scenario
 
-    return parse_scenario(scenario_doc(c, row), f"<campaign {c.name} flight {row['flight']}>")
+    d = scenario_doc(c, row)
+    return Scenario(
+        name=d["scenario"]["name"], duration=float(c.duration),
+        description=d["scenario"]["description"], initial_state="hover",
+        altitude=float(c.altitude), yaw_deg=float(c.yaw_deg),
+        roll_deg=float(row["initial_roll_deg"]), pitch_deg=float(row["initial_pitch_deg"]),
+        perturbation={k: float(v) for k, v in d["perturbation"].items()}, wind=d["wind"],
+        sensor_noise=False, sensor_seed=int(row["noise_seed"]), sensor_config={},
+        mode=c.mode, estimator=d["control"]["estimator"], land_at=None,
+        truth_noise=dict(d.get("truth_noise", {})),
+        source_file=f"<campaign {c.name} flight {row['flight']}>")
 
 
 def _toml_value(v: Any) -> str:
@@ -509,6 +523,23 @@ class BatchWind:
         return out
 
 
+@njit(cache=True, error_model="numpy", parallel=True)
+def rk4_batch_wind_sequence(xs, us, winds, ps, dt):
+    """Advance vehicle ``i`` (state ``xs[i]``, inputs ``us[i]`` held, parameters ``ps[i]``) by
+    ``m`` RK4 steps of ``dt`` (s), the wind ``winds[j, i]`` (m/s NED) over step ``j``.
+
+    What :meth:`plant.sim.BatchSimulator.step` does with ``n=1`` called ``m`` times with a new
+    wind each time (the same ``plant.vehicle.rk4_inplace`` per vehicle and step, as
+    ``plant.sim.Simulator`` steps one vehicle), in one parallel region instead of ``m``.
+    """
+    nv = xs.shape[0]
+    m = winds.shape[0]
+    for i in prange(nv):
+        work = np.empty((6, N_STATE + N_DIAG))
+        for j in range(m):
+            rk4_inplace(xs[i], us[i], winds[j, i], ps[i], dt, 1, work)
+
+
 @njit(cache=True, error_model="numpy")
 def _dcm_batch(quat, out):
     """Rotation matrices body->NED (N, 3, 3) of quaternions (N, 4), by plant.frames'."""
@@ -531,62 +562,65 @@ def vel_ned_batch(x: np.ndarray) -> np.ndarray:
 
 @dataclass
 class ChunkResult:
-    """What one chunk of flights of one design returns."""
+    """What one chunk of samples, flown by every design, returns."""
 
-    design: str
-    rows: list[dict[str, Any]]
-    envelope: np.ndarray  # (N, n_env, 3) roll, pitch, yaw (deg) at 25 Hz, NaN after divergence
+    rows: dict[str, list[dict[str, Any]]]  # design -> one row per flight
+    envelope: dict[str, np.ndarray]  # design -> (N, n_env, 3) roll, pitch, yaw (deg), 25 Hz
     wall_s: float
     vehicle_steps: int
 
 
 def judge(figures: dict[str, Any], criteria: dict[str, float]) -> tuple[float, bool, list[str]]:
-    """Severity (largest figure / limit over the criteria; inf when diverged or a figure is
-    undefined), pass and the names of the failed criteria."""
-    failed = []
-    worst = 0.0
+    """Severity (largest figure / limit over the criteria; inf when diverged or a limited
+    figure is undefined), pass, and the names of the failed criteria."""
     if figures["diverged"]:
         return math.inf, False, ["diverged"]
+    rp = (figures["peak_roll_dev_deg"], figures["peak_pitch_dev_deg"])
     values = {
-        "max_attitude_dev_deg": (None if figures["peak_roll_dev_deg"] is None
-                                 or figures["peak_pitch_dev_deg"] is None
-                                 else max(figures["peak_roll_dev_deg"],
-                                          figures["peak_pitch_dev_deg"])),
+        "max_attitude_dev_deg": None if None in rp else max(rp),
         "max_yaw_dev_deg": figures["peak_yaw_dev_deg"],
         "max_settling_time_s": figures["settling_time_s"],
         "max_saturation_s": figures["longest_saturation_s"],
         "max_position_error_m": figures["max_position_error_m"],
     }
+    failed = []
+    worst = 0.0
     for name, limit in criteria.items():
         v = values[name]
-        ratio = math.inf if v is None else (v / limit if limit > 0 else
-                                            (math.inf if v > 0 else 0.0))
+        if v is None:
+            ratio = math.inf
+        elif limit > 0:
+            ratio = v / limit
+        else:
+            ratio = math.inf if v > 0 else 0.0
         worst = max(worst, ratio)
         if v is None or v > limit:
             failed.append(name)
     return worst, not failed, failed
 
 
-def run_chunk(c: Campaign, design: str, params, doc: dict, rows: list[dict[str, Any]],
+def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, Any]],
               progress=None, threads: int | None = None) -> ChunkResult:
-    """Fly ``rows`` (samples of :func:`sample_flights`) with one design, all together.
+    """Fly the samples ``rows`` with every design of ``docs``, all in one batch.
+
+    The batch holds ``len(rows) * len(docs)`` vehicles (design-major); the designs share each
+    sample's plant, initial state, wind and noise seed, each has its own law.
 
     Parameters
     ----------
     c : the campaign
-    design : a key of :data:`DESIGNS`
     params : the design model's :class:`plant.params.SaucerParams` (each plant is these,
         perturbed as its sample says)
-    doc : the design's gains document (controller.design.gains_document)
-    rows : the flights
-    progress : called with the number of flight-seconds simulated, every simulated second
+    docs : design name (:data:`DESIGNS`) -> gains document (controller.design)
+    rows : samples of :func:`sample_flights`
+    progress : called with the number of flights advanced (a fraction per simulated second)
     threads : numba threads for the plant (None: leave as is)
 
     Returns
     -------
     ChunkResult
-        One row per flight: the sample, :func:`hil.offline.summarize`'s figures, severity and
-        pass/fail; and the 25 Hz attitude envelope.
+        Per design, one row per flight (the sample, :func:`hil.offline.summarize`'s figures,
+        severity, pass/fail) and the 25 Hz attitude envelope.
     """
     from controller.design import make_law
     from hil.offline import FlightRecord, initial_state, summarize
@@ -599,25 +633,31 @@ def run_chunk(c: Campaign, design: str, params, doc: dict, rows: list[dict[str, 
 
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     t0 = time.perf_counter()
-    kind = DESIGNS[design][0]
+    designs = list(docs)
+    nd = len(designs)
     scen = [flight_scenario(c, r) for r in rows]
-    nv = len(scen)
-    # initial states: hil.offline.initial_state, with the (common) trim computed once
+    ns = len(scen)
+    nv = ns * nd
+    # initial states as hil.offline.initial_state, with the common trim computed once
     x_ref = initial_state(scen[0].with_(roll_deg=0.0, pitch_deg=0.0), params)
-    x0 = np.repeat(x_ref[None, :], nv, axis=0)
+    x0s = np.repeat(x_ref[None, :], ns, axis=0)
     for i, s in enumerate(scen):
-        x0[i, 6:10] = euler_to_quat(math.radians(s.roll_deg), math.radians(s.pitch_deg),
-                                    math.radians(s.yaw_deg))
+        x0s[i, 6:10] = euler_to_quat(math.radians(s.roll_deg), math.radians(s.pitch_deg),
+                                     math.radians(s.yaw_deg))
+    x0 = np.tile(x0s, (nd, 1))
     hold = x_ref[0:3].copy()
     yaw = math.radians(scen[0].yaw_deg)
     mode = "fly" if scen[0].mode == "fly" else "attitude"
-    bs = BatchSimulator([s.plant_params(params) for s in scen], x0, dt=1.0 / PHYSICS_HZ)
+    plants = [s.plant_params(params) for s in scen]
+    bs = BatchSimulator(plants * nd, x0, dt=1.0 / PHYSICS_HZ)
     wind = BatchWind([s.make_wind() for s in scen], bs.dt)
-    noise = (TruthNoise([s.sensor_seed for s in scen], **scen[0].truth_noise)
+    noise = (TruthNoise([s.sensor_seed for s in scen] * nd, **scen[0].truth_noise)
              if scen[0].estimator == "truth_noise" else None)
-    law = make_law(doc, kind, params["environment.gravity"])
-    law.reset(nv)
-    u_safe = np.asarray(doc["trim"]["u"], float)
+    g = params["environment.gravity"]
+    laws = [make_law(docs[d], DESIGNS[d][0], g) for d in designs]
+    for law in laws:
+        law.reset(ns)
+    u_safe = np.asarray(docs[designs[0]]["trim"]["u"], float)
     sub = PHYSICS_HZ // CONTROL_HZ
     n = int(round(c.duration * CONTROL_HZ))
     att = np.empty((nv, n, 3))
@@ -626,33 +666,35 @@ def run_chunk(c: Campaign, design: str, params, doc: dict, rows: list[dict[str, 
     t_col = np.empty(n)
     n_rows = np.full(nv, n)
     alive = np.ones(nv, dtype=bool)
+    u = np.empty((nv, 4))
     wind_block = np.empty((0, nv, 3))
     wb_i = 0
-    block_steps = sub * CONTROL_HZ  # one simulated second of winds at a time
+    steps = 0
     for k in range(n):
         x = bs.x
         p_, v_, q_, w_ = x[:, 0:3], vel_ned_batch(x), x[:, 6:10], x[:, 10:13]
         if noise is not None:
             p_, v_, q_, w_ = noise.apply(p_, v_, q_, w_)
-        u, _sat, _sp = law.update_batch(p_, v_, q_, w_, hold, yaw, mode)
+        for j, law in enumerate(laws):
+            sl = slice(j * ns, (j + 1) * ns)
+            u[sl] = law.update_batch(p_[sl], v_[sl], q_[sl], w_[sl], hold, yaw, mode)[0]
         if not alive.all():
             u[~alive] = u_safe
         if wb_i >= wind_block.shape[0]:
-            wind_block = wind.block(block_steps)
+            wind_block = np.tile(wind.block(sub * CONTROL_HZ), (1, nd, 1))  # 1 s of winds
             wb_i = 0
         w4 = wind_block[wb_i:wb_i + sub]
         wb_i += sub
-        if (w4[1:] == w4[0]).all():
-            bs.step(u, w4[0], sub)
-        else:
-            for j in range(sub):
-                bs.step(u, w4[j], 1)
+        if not np.isfinite(u).all():
+            raise FloatingPointError(f"non-finite command at control step {k}")
+        rk4_batch_wind_sequence(bs.x, u, w4, bs.ps, bs.dt)
+        steps += sub
         x = bs.x
         e = quat_to_euler(x[:, 6:10])
         att[:, k] = np.degrees(e)
         pos[:, k] = x[:, 0:3]
         act[:, k] = u
-        t_col[k] = bs.t
+        t_col[k] = steps * bs.dt  # as plant.sim.Simulator.t
         bad = ~np.isfinite(x).all(axis=1) | (np.abs(e[:, 0]) > 1.4) | (np.abs(e[:, 1]) > 1.4)
         new = bad & alive
         if new.any():
@@ -661,27 +703,31 @@ def run_chunk(c: Campaign, design: str, params, doc: dict, rows: list[dict[str, 
         if not alive.all():
             x[~alive] = x0[~alive]  # park the diverged: their records are closed
         if progress is not None and (k + 1) % CONTROL_HZ == 0:
-            progress(nv)
-    out_rows = []
+            progress(ns * nd / c.duration)
     n_env = n // ENVELOPE_DECIMATION
-    env = np.full((nv, n_env, 3), np.nan, dtype=np.float32)
-    for i, s in enumerate(scen):
-        m = int(n_rows[i])
-        data = np.full((m, 24), np.nan)
-        data[:, 0] = t_col[:m]
-        data[:, 1:4] = att[i, :m]
-        data[:, 7:10] = pos[i, :m]
-        data[:, 16:20] = act[i, :m]
-        rec = FlightRecord(data=data, controller=law.name, scenario=s.name, summary={})
-        fig = summarize(rec, s, hold, diverged=not alive[i])
-        sev, ok, failed = judge(fig, c.criteria)
-        row = {"design": design, **rows[i], **{k: fig[k] for k in FIGURE_COLUMNS},
-               "severity": sev, "passed": ok, "failed": ";".join(failed)}
-        out_rows.append(row)
-        me = min(n_env, m // ENVELOPE_DECIMATION)
-        env[i, :me] = att[i, ENVELOPE_DECIMATION - 1:me * ENVELOPE_DECIMATION:
-                          ENVELOPE_DECIMATION]
-    return ChunkResult(design, out_rows, env, time.perf_counter() - t0, nv * n * sub)
+    out_rows: dict[str, list[dict[str, Any]]] = {}
+    envelope: dict[str, np.ndarray] = {}
+    for j, d in enumerate(designs):
+        out_rows[d] = []
+        env = np.full((ns, n_env, 3), np.nan, dtype=np.float32)
+        for i, s in enumerate(scen):
+            v = j * ns + i
+            m = int(n_rows[v])
+            data = np.full((m, 24), np.nan)
+            data[:, 0] = t_col[:m]
+            data[:, 1:4] = att[v, :m]
+            data[:, 7:10] = pos[v, :m]
+            data[:, 16:20] = act[v, :m]
+            rec = FlightRecord(data=data, controller=laws[j].name, scenario=s.name, summary={})
+            fig = summarize(rec, s, hold, diverged=not alive[v])
+            sev, ok, failed = judge(fig, c.criteria)
+            out_rows[d].append({"design": d, **rows[i], **{f: fig[f] for f in FIGURE_COLUMNS},
+                                "severity": sev, "passed": ok, "failed": ";".join(failed)})
+            me = min(n_env, m // ENVELOPE_DECIMATION)
+            env[i, :me] = att[v, ENVELOPE_DECIMATION - 1:me * ENVELOPE_DECIMATION:
+                              ENVELOPE_DECIMATION]
+        envelope[d] = env
+    return ChunkResult(out_rows, envelope, time.perf_counter() - t0, nv * n * sub)
 
 
 # ----------------------------------------------------------------------------------- campaign
@@ -725,8 +771,9 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
     CampaignResult
     """
     rows = sample_flights(c)
-    jobs = [(d, ch) for d in c.designs for ch in _chunks(rows, c.chunk)]
+    jobs = _chunks(rows, c.chunk)
     total = len(rows) * len(c.designs)
+    designs_docs = {d: docs[d] for d in c.designs}
     bar = None
     if progress:
         from tqdm import tqdm
@@ -738,9 +785,9 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
     results: list[ChunkResult | None] = [None] * len(jobs)
     if dask is None:
         executor = "in-process"
-        tick = (lambda nv: bar.update(nv / c.duration)) if bar is not None else None
-        for j, (d, ch) in enumerate(jobs):
-            results[j] = run_chunk(c, d, params, docs[d], ch, progress=tick)
+        tick = bar.update if bar is not None else None
+        for j, ch in enumerate(jobs):
+            results[j] = run_chunk(c, params, designs_docs, ch, progress=tick)
     else:
         from dask.distributed import Client, LocalCluster, as_completed
 
@@ -756,15 +803,13 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
             executor = f"dask {dask}"
             threads = None
         try:
-            p_fut = client.scatter(params, broadcast=True)
-            d_fut = {d: client.scatter(docs[d], broadcast=True) for d in c.designs}
-            futs = {client.submit(run_chunk, c, d, p_fut, d_fut[d], ch, None, threads,
-                                  pure=False): j for j, (d, ch) in enumerate(jobs)}
+            futs = {client.submit(run_chunk, c, params, designs_docs, ch, None, threads,
+                                  pure=False): j for j, ch in enumerate(jobs)}
             for fut in as_completed(futs):
                 j = futs[fut]
                 results[j] = fut.result()
                 if bar is not None:
-                    bar.update(len(jobs[j][1]))
+                    bar.update(len(jobs[j]) * len(c.designs))
         finally:
             client.close()
             if cluster is not None:
@@ -773,9 +818,8 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
     if bar is not None:
         bar.n = total
         bar.close()
-    all_rows = [r for res in results for r in res.rows]
-    env = {d: np.concatenate([res.envelope for res in results if res.design == d])
-           for d in c.designs}
+    all_rows = [r for d in c.designs for res in results for r in res.rows[d]]
+    env = {d: np.concatenate([res.envelope[d] for res in results]) for d in c.designs}
     n_env = next(iter(env.values())).shape[1]
     env_t = (np.arange(1, n_env + 1) * ENVELOPE_DECIMATION) / CONTROL_HZ
     return CampaignResult(c, all_rows, env, env_t, wall, executor,

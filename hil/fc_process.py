@@ -8,6 +8,14 @@ flags and the sensor's ``time_usec``. HIL_GPS feeds the estimator and GPS_RAW_IN
 HIL_STATE_QUATERNION is the estimate with ``--truth``. Towards ground stations (``--gcs``,
 repeatable) the :class:`hil.autopilot.autopilot.Autopilot` speaks PX4's dialect of MAVLink.
 
+Simulator watchdog: HIL_SENSOR silent for ``SIM_LOSS_S`` (wall clock) means the plant died or
+stalled: the flight controller, which only ever answers sensor samples, has stopped commanding;
+it says so to the ground (STATUSTEXT CRITICAL, SYS_STATUS with the sensor health bits cleared)
+and reports the recovery when samples return. A 1 Hz HEARTBEAT goes to the plant, so that a
+UDP simulator (``udpin:``) learns where to send. Ground links: ``--signing-key`` (MAVLink 2
+signing), ``--gcs-sysid`` (allow-list), ``--bind`` (listeners beyond loopback), see
+``docs/safety.md``.
+
 Interfaces expected from the controller package (duck-typed, so ``controller`` never imports
 ``hil``):
 
@@ -40,10 +48,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from hil.autopilot import telemetry as tm
 from hil.autopilot.autopilot import DEFAULT_GCS_URLS, Autopilot, Estimate
 from hil.autopilot.params import ParamRegistry, Tunable
 from hil.autopilot.state_machine import FlightState, Target, Transition
-from hil.link import Link
+from hil.link import Link, LinkError, listen_url, read_signing_key
 from hil.wire import (
     ActuatorCommand,
     command_to_hil_actuator_controls,
@@ -72,6 +81,8 @@ DEFAULT_LAW = "controller.law:make_law"
 DEFAULT_ESTIMATOR = "controller.estimator:make_estimator"
 SIM_RESTART_S = 0.5  # sim time going back more than this (or at all after a reconnection): restart
 TRUTH_MAX_AGE_S = 0.1  # truth older than this (sim time) makes the truth estimator unhealthy
+SIM_LOSS_S = 0.08  # HIL_SENSOR silence (wall clock) that means the simulator is lost
+SIM_HEARTBEAT_S = 1.0
 
 
 class ControlLaw(Protocol):
@@ -270,6 +281,10 @@ class FlightController:
         Serial baud rate of the simulator link.
     log_interval_s : float
         Period of the counter log lines (s, wall clock).
+    signing_key : bytes, optional
+        MAVLink 2 signing key of the ground links (32 bytes).
+    gcs_sysids : iterable of int, optional
+        System ids allowed to command over the ground links (default: any).
     """
 
     def __init__(
@@ -280,8 +295,11 @@ class FlightController:
         estimator: Any = None,
         baud: int = 921600,
         log_interval_s: float = 10.0,
+        signing_key: bytes | None = None,
+        gcs_sysids: Iterable[int] | None = None,
     ) -> None:
-        self.autopilot = Autopilot(list(gcs_urls))
+        self.autopilot = Autopilot(list(gcs_urls), health=tm.SensorHealth(timeout_s=SIM_LOSS_S),
+                                   signing_key=signing_key, gcs_sysids=gcs_sysids)
         self.autopilot.sm.on_transition = self._on_transition
         self.law = LawAdapter(law, self.autopilot.params)
         self.estimator = estimator if estimator is not None else TruthEstimator()
@@ -292,7 +310,11 @@ class FlightController:
         self.log_interval_s = log_interval_s
         self.counts = {
             "sensor_steps": 0, "gps": 0, "truth": 0, "no_estimate_steps": 0, "sim_restarts": 0,
+            "sim_losses": 0,
         }  # fmt: skip
+        self._last_sensor_wall: float | None = None
+        self._sim_lost_at: float | None = None
+        self._sim_hb_next = 0.0
         self.stop_event = threading.Event()
         self._last_cmd: ActuatorCommand | None = None
         self._sim_connects = 0
@@ -329,6 +351,35 @@ class FlightController:
                 self._truth(m)
         for m in sensors:
             self.control_step(m, now)
+        if sensors:
+            self._last_sensor_wall = now
+            if self._sim_lost_at is not None:
+                gap = now - self._sim_lost_at + SIM_LOSS_S
+                self._sim_lost_at = None
+                self._report_sim(mavlink2.MAV_SEVERITY_NOTICE,
+                                 f"simulator back after {gap:.2f} s: sensors healthy")
+
+    def check_sim(self, now: float) -> None:
+        """Simulator watchdog (call every loop turn): report a lost and a regained plant, and
+        send the 1 Hz HEARTBEAT on the simulator link."""
+        if now >= self._sim_hb_next:
+            self._sim_hb_next = now + SIM_HEARTBEAT_S
+            self.sim.send(mavlink2.MAVLink_heartbeat_message(
+                mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0,
+                mavlink2.MAV_STATE_ACTIVE, 3))  # fmt: skip
+        last = self._last_sensor_wall
+        if last is None or self._sim_lost_at is not None or now - last <= SIM_LOSS_S:
+            return
+        self._sim_lost_at = now
+        self.counts["sim_losses"] += 1
+        self._report_sim(mavlink2.MAV_SEVERITY_CRITICAL,
+                         f"simulator lost: no sensors for {now - last:.2f} s, not commanding")
+
+    def _report_sim(self, severity: int, text: str) -> None:
+        log.warning(text)
+        ap = self.autopilot
+        ap.statustext(severity, text)
+        ap.broadcast(ap.build(mavlink2.MAVLINK_MSG_ID_SYS_STATUS, time.monotonic()))
 
     def _gps(self, m: Any, now: float) -> None:
         self.counts["gps"] += 1
@@ -419,6 +470,7 @@ class FlightController:
                     msgs = self.sim.poll(0.002)
                     if msgs:
                         self.handle_sim(msgs, time.monotonic())
+                    self.check_sim(time.monotonic())
                 except Exception:  # noqa: BLE001 - keep flying whatever a message did
                     log.exception("simulator message handling failed")
                 self.autopilot.step(time.monotonic())
@@ -458,6 +510,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="stop after this many s")
     p.add_argument("--log-interval", type=float, default=10.0, help="counter log period (s)")
     p.add_argument("--log-level", default="INFO")
+    p.add_argument(
+        "--signing-key", metavar="FILE",
+        help="MAVLink 2 signing on the ground links: FILE holds the 32-byte key (raw, or 64 hex "
+             "digits); unsigned or badly signed commands are then refused",
+    )  # fmt: skip
+    p.add_argument(
+        "--gcs-sysid", type=int, action="append", metavar="ID",
+        help="ground-station system id allowed to command, repeatable (default: any)",
+    )  # fmt: skip
+    p.add_argument(
+        "--bind", metavar="ADDR",
+        help="address a listening --sim/--gcs string (tcpin:, udpin:) may bind beyond loopback "
+             "(default 127.0.0.1 only); see docs/safety.md",
+    )  # fmt: skip
     return p
 
 
@@ -473,16 +539,30 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError as exc:
         log.error("control law %s not available: %s (give --law MODULE:CALLABLE)", args.law, exc)
         return 2
+    try:
+        sim_url = listen_url(args.sim, args.bind)
+        gcs_urls = [listen_url(u, args.bind) for u in args.gcs or DEFAULT_GCS_URLS]
+        key = read_signing_key(args.signing_key) if args.signing_key else None
+    except (OSError, ValueError) as exc:
+        log.error("%s", exc)
+        return 2
+    if args.gcs_sysid and not all(1 <= s <= 255 for s in args.gcs_sysid):
+        log.error("--gcs-sysid must be 1..255")
+        return 2
     estimator = None
     if not args.truth:
         try:
             estimator = load_factory(args.estimator)()
         except ImportError as exc:
             log.warning("estimator %s not available (%s): using ground truth", args.estimator, exc)
-    fc = FlightController(
-        law, sim_url=args.sim, gcs_urls=args.gcs or list(DEFAULT_GCS_URLS), estimator=estimator,
-        baud=args.baud, log_interval_s=args.log_interval,
-    )  # fmt: skip
+    try:
+        fc = FlightController(
+            law, sim_url=sim_url, gcs_urls=gcs_urls, estimator=estimator, baud=args.baud,
+            log_interval_s=args.log_interval, signing_key=key, gcs_sysids=args.gcs_sysid,
+        )  # fmt: skip
+    except (LinkError, OSError) as exc:
+        log.error("cannot open a link: %s", exc)
+        return 2
 
     def stop(signum: int, _frame: object) -> None:
         log.info("signal %d: stopping", signum)

@@ -14,12 +14,20 @@ client reconnects every ``reconnect_interval_s``, the server accepts the next cl
 
 Every frame is accounted for in :meth:`Link.counters`: accepted, or dropped as ``bad_crc``,
 ``malformed`` (truncated, bad header), ``unknown_id``, ``invalid`` (a field NaN/Inf/out of
-range, see :func:`hil.wire.validate`), or ``wrong_sysid``. After a bad frame the parser re-scans
-from the byte after its start, so a truncated frame does not swallow the good frame behind it.
+range, see :func:`hil.wire.validate`), ``wrong_sysid``, or, on a link with a signing key,
+``unsigned`` and ``bad_signature``. After a bad frame the parser re-scans from the byte after
+its start, so a truncated frame does not swallow the good frame behind it.
+
+MAVLink 2 signing (``signing_key``, 32 bytes): every frame sent is signed, and only frames with
+a valid signature and a fresh timestamp are used. The signature is checked before the replay
+timestamp of its stream is advanced (pymavlink advances it first, so a forged frame with a
+future timestamp would lock the real ground station out). :func:`read_signing_key` reads a key
+file; the key is never logged.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import os
@@ -34,7 +42,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from hil.wire import mavlink2, validate  # noqa: E402
 
-__all__ = ["Link", "LinkError"]
+__all__ = ["Link", "LinkError", "listen_url", "read_signing_key"]
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +61,8 @@ COUNTER_NAMES = (
     "drop_unknown_id",
     "drop_invalid",
     "drop_wrong_sysid",
+    "drop_unsigned",
+    "drop_bad_signature",
     "garbage_bytes",
     "tx_frames",
     "tx_bytes",
@@ -73,6 +83,76 @@ def _normalize_url(url: str) -> str:
         if url.startswith(prefix) and url[len(prefix) :].startswith(":"):
             return f"{prefix}127.0.0.1{url[len(prefix):]}"
     return url
+
+
+SIGNING_KEY_LEN = 32
+_SIGNATURE_MAX_AGE = 6000 * 1000  # a new stream may be 1 min behind (10 us units, as pymavlink)
+_LISTEN_PREFIXES = ("tcpin:", "udpin:", "udp:")
+
+
+def listen_url(url: str, bind: str | None = None) -> str:
+    """The connection string a listener opens, with the ``--bind`` rule applied.
+
+    A listener (``tcpin:``, ``udpin:``) with an empty host binds ``bind`` (default 127.0.0.1).
+    A listener that names a host that is not loopback is refused unless ``bind`` names the same
+    host: opening a port to the network takes an explicit ``--bind``. Other strings (clients,
+    serial devices) are returned unchanged.
+
+    Raises
+    ------
+    ValueError
+        If the string would listen beyond loopback without ``bind`` saying so.
+    """
+    for prefix in _LISTEN_PREFIXES:
+        if not url.startswith(prefix):
+            continue
+        host, sep, port = url[len(prefix) :].rpartition(":")
+        if not sep:
+            return url
+        if not host:
+            return f"{prefix}{bind or '127.0.0.1'}:{port}"
+        if bind is not None and host == bind:
+            return url
+        if host in ("0.0.0.0", "::", "") or not _is_loopback(host):
+            raise ValueError(
+                f"{url!r} listens on {host}, beyond loopback: pass --bind {host} to open it "
+                "(anyone who can reach that address can then talk to this process)"
+            )
+        return url
+    return url
+
+
+def read_signing_key(path: str | os.PathLike) -> bytes:
+    """A MAVLink 2 signing key from a file: 32 raw bytes, or 64 hex digits (one line).
+
+    Raises
+    ------
+    ValueError
+        If the file holds anything else (the message never quotes the contents).
+    """
+    raw = open(path, "rb").read()  # noqa: SIM115 - small file, closed by refcount
+    if len(raw) == SIGNING_KEY_LEN:
+        key = raw
+    else:
+        text = raw.strip()
+        try:
+            key = bytes.fromhex(text.decode("ascii")) if len(text) == 2 * SIGNING_KEY_LEN else b""
+        except (UnicodeDecodeError, ValueError):
+            key = b""
+        if len(key) != SIGNING_KEY_LEN:
+            raise ValueError(
+                f"{path}: a signing key is {SIGNING_KEY_LEN} raw bytes or "
+                f"{2 * SIGNING_KEY_LEN} hex digits (file has {len(raw)} bytes)"
+            )
+    mode = os.stat(path).st_mode
+    if mode & 0o077:
+        log.warning("signing key file %s is readable by other users (chmod 600 it)", path)
+    return key
+
+
+def key_fingerprint(key: bytes) -> str:
+    """A short, non-reversible name of a key for log lines (first 8 hex of its SHA-256)."""
+    return hashlib.sha256(b"saucer-hil key id" + key).hexdigest()[:8]
 
 
 def _is_loopback(host: str) -> bool:
@@ -106,7 +186,10 @@ class Link:
         Name used in log lines (default: the url).
     on_invalid : callable, optional
         ``on_invalid(msg, reason)`` for each message the validator refused (still dropped), so
-        that a lockstep peer can be answered without using the message.
+        that a lockstep peer can be answered without using the message; also called for
+        unsigned (reason ``"unsigned"``) and badly signed (``"bad signature"``) messages.
+    signing_key : bytes, optional
+        32-byte MAVLink 2 signing key: sign every frame sent, use only validly signed frames.
 
     Raises
     ------
@@ -127,6 +210,7 @@ class Link:
         reconnect_interval_s: float = 0.5,
         name: str | None = None,
         on_invalid: Callable[[Any, str], None] | None = None,
+        signing_key: bytes | None = None,
     ) -> None:
         self.url = _normalize_url(url)
         self.name = name or self.url
@@ -138,6 +222,9 @@ class Link:
         self.reconnect_interval_s = reconnect_interval_s
         self.mav = mavlink2.MAVLink(self, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            self._setup_signing(bytes(signing_key))
         self._counts = dict.fromkeys(COUNTER_NAMES, 0)
         self.drop_reasons: dict[str, str] = {}  # last reason seen per drop kind
         self._conn: Any = None
@@ -153,6 +240,42 @@ class Link:
         self._region: tuple[int, str] | None = None  # (end offset, kind) of a bad region
         self.peer: Any = None
         self._open(first=True)
+
+    # ------------------------------------------------------------------ signing
+
+    def _setup_signing(self, key: bytes) -> None:
+        if len(key) != SIGNING_KEY_LEN:
+            raise LinkError(f"{self.name}: a signing key is {SIGNING_KEY_LEN} bytes")
+        sig = self.mav.signing
+        sig.secret_key = key
+        sig.sign_outgoing = True
+        sig.link_id = 0
+        # Decode unsigned and badly signed frames (the parser would only raise): _classify
+        # then drops and counts them, and lets the owner answer a refused command.
+        sig.allow_unsigned_callback = lambda _mav, _msg_id: True
+        sig.timestamp = max(0, int((time.time() - 1420070400) * 100_000))  # 10 us since 2015
+        self.mav.check_signature = self._check_signature
+        log.info("%s: MAVLink 2 signing on (key %s)", self.name, key_fingerprint(key))
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """pymavlink's check with the signature verified before any timestamp is taken."""
+        sig = self.mav.signing
+        h = hashlib.sha256()
+        h.update(sig.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        tlow, thigh = self.mav.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream = (msgbuf[-13], src_system, src_component)
+        last = sig.stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            return False  # replayed or reordered
+        if last is None and timestamp + _SIGNATURE_MAX_AGE < sig.timestamp:
+            return False  # a new stream from more than a minute ago
+        sig.stream_timestamps[stream] = timestamp
+        sig.timestamp = max(sig.timestamp, timestamp)
+        return True
 
     # ------------------------------------------------------------------ opening and closing
 
@@ -518,6 +641,13 @@ class Link:
             sysid = m.get_srcSystem()
             if self.accept_sysid is not None and not self.accept_sysid(sysid):
                 self._drop("wrong_sysid", f"{kind} from system {sysid}")
+                continue
+            if self.signing and not m.get_signed():
+                signed = bool(m._header.incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED)
+                why = "bad signature" if signed else "unsigned"
+                self._drop(why.replace(" ", "_"), f"{kind} from system {sysid}: {why}")
+                if self.on_invalid is not None:
+                    self.on_invalid(m, why)
                 continue
             if self.validator is not None:
                 try:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.link import Link, LinkError
+from hil.link import Link, LinkError, listen_url
 from hil.wire import (
     ActuatorCommand,
     gps_to_hil_gps,
@@ -263,6 +263,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     ap.add_argument("--stats", help="write the run's timing figures (JSON) here at exit")
     ap.add_argument("--seed", type=int, help="sensor noise seed (default: the scenario's)")
+    ap.add_argument("--bind", metavar="ADDR",
+                    help="address a listening --link (tcpin:, udpin:) may bind beyond loopback "
+                         "(default 127.0.0.1 only; see docs/safety.md)")
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO,
@@ -274,6 +277,11 @@ def main(argv: list[str] | None = None) -> int:
         params = load_params(a.params)
         scenario = load_scenario(a.scenario)
     except (ValueError, FileNotFoundError) as exc:
+        print(f"hil-plant: {exc}", file=sys.stderr)
+        return 2
+    try:
+        a.link = listen_url(a.link, a.bind)
+    except ValueError as exc:
         print(f"hil-plant: {exc}", file=sys.stderr)
         return 2
     dev = a.link.split(",")[0]

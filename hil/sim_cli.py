@@ -121,6 +121,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-envelope", action="store_true",
                     help="skip the search for the largest gust ridden out")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--catalogue", metavar="PATH",
+                    help="run catalogue (default $SAUCER_CATALOGUE or runs/catalogue.sqlite; "
+                         "'off': none)")
     a = ap.parse_args(argv)
 
     from controller.design import (
@@ -188,6 +191,13 @@ def main(argv: list[str] | None = None) -> int:
             peak_pid = max(p[f"peak_{ax}_dev_deg"] for ax in ("roll", "pitch", "yaw"))
             summary["h2hinf_beats_pid_on_peak_attitude"] = bool(peak < peak_pid)
     write_json_atomic(out / "summary.json", summary)
+    from ground_station.catalogue import try_record_run
+
+    try_record_run("hil-sim", out, params_file=params.source_file,
+                   scenario_file=scenario.source_file, gains_file=gains_path,
+                   controller=",".join(kinds), figures=summary,
+                   command=["hil-sim", *(sys.argv[1:] if argv is None else argv)],
+                   catalogue=a.catalogue)
     title = f"{scenario.name}: {scenario.description}"
     plot_attitude(records, out / "attitude.png", scenario.gust_time, title)
     for rec in records:

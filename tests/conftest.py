@@ -7,6 +7,19 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _test_catalogue(tmp_path_factory):
+    """Runs made by the tests go to a catalogue of this test session, not ./runs/."""
+    path = tmp_path_factory.mktemp("catalogue") / "catalogue.sqlite"
+    old = os.environ.get("SAUCER_CATALOGUE")
+    os.environ["SAUCER_CATALOGUE"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("SAUCER_CATALOGUE", None)
+    else:
+        os.environ["SAUCER_CATALOGUE"] = old
+
+
 @pytest.fixture(scope="session")
 def paper_params():
     from plant.params import load_params

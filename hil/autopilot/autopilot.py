@@ -8,7 +8,9 @@ the state machine's automatic transitions and sends the telemetry streams that a
 
 from __future__ import annotations
 
+import functools
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -67,6 +69,13 @@ class Autopilot:
         Registry to serve (default :func:`default_registry`); the control law adds its tunables.
     health : SensorHealth, optional
         Sensor freshness tracker, fed by the flight controller.
+    signing_key : bytes, optional
+        MAVLink 2 signing key (32 bytes) of every ground link: unsigned or badly signed
+        messages are counted, commands among them refused (COMMAND_ACK DENIED, STATUSTEXT).
+    gcs_sysids : iterable of int, optional
+        Ground-station system ids allowed to command (commands, parameter writes, missions);
+        others are refused the same way and do not count as the ground link being alive.
+        Default: any system but our own.
     """
 
     def __init__(
@@ -74,18 +83,25 @@ class Autopilot:
         gcs_urls: tuple[str, ...] | list[str] = DEFAULT_GCS_URLS,
         params: ParamRegistry | None = None,
         health: tm.SensorHealth | None = None,
+        signing_key: bytes | None = None,
+        gcs_sysids: Any = None,
     ) -> None:
         self.params = params or default_registry()
+        self.gcs_sysids = None if gcs_sysids is None else frozenset(int(s) for s in gcs_sysids)
         self.param_protocol = ParamProtocol(self.params, tm.statustext)
         self.health = health or tm.SensorHealth()
         self.sm = FlightStateMachine(self.params, on_transition=self._on_transition)
         self.links = [
             GcsLink(
                 Link(url, source_system=SYSID, source_component=COMPID, name=f"gcs {url}",
-                     accept_sysid=lambda s: s != SYSID, timeout_s=2.0)
+                     accept_sysid=lambda s: s != SYSID, timeout_s=2.0,
+                     signing_key=signing_key)
             )
             for url in gcs_urls
         ]  # fmt: skip
+        for gl in self.links:
+            gl.link.on_invalid = functools.partial(self._on_refused_frame, gl)
+        self._refusal_text_at: dict[int, float] = {}  # per link: last refusal STATUSTEXT
         self.sim_time_s = 0.0
         self.estimate: Estimate | None = None
         self.estimator_ok = False
@@ -96,7 +112,8 @@ class Autopilot:
         self.actuator: ActuatorCommand | None = None
         self.attitude_setpoint: tuple[float, float, float] | None = None  # from the law (rad)
         self._last_gcs_rx: float | None = None  # wall clock
-        self.counts = {"commands": 0, "acks_not_accepted": 0, "not_for_us": 0, "params": 0}
+        self.counts = {"commands": 0, "acks_not_accepted": 0, "not_for_us": 0, "params": 0,
+                       "refused_sysid": 0, "refused_frames": 0}  # fmt: skip
 
     # ------------------------------------------------------------------ inputs from the FC
 
@@ -160,7 +177,11 @@ class Autopilot:
         for gl in self.links:
             try:
                 for msg in gl.link.poll(0.0):
-                    self._last_gcs_rx = now
+                    if not self._allowed(msg):
+                        self.counts["refused_sysid"] += 1
+                        self._refuse(gl, msg, f"system {msg.get_srcSystem()} not allowed")
+                        continue
+                    self._note_gcs(now)
                     self._handle(gl, msg, now)
             except Exception:  # noqa: BLE001 - never let one bad message stop the autopilot
                 log.exception("%s: message handling failed", gl.link.name)
@@ -184,6 +205,58 @@ class Autopilot:
         self.broadcast(tm.statustext(severity, text))
 
     # ------------------------------------------------------------------ incoming
+
+    def _allowed(self, msg: Any) -> bool:
+        return self.gcs_sysids is None or msg.get_srcSystem() in self.gcs_sysids
+
+    def _note_gcs(self, now: float) -> None:
+        silence = self.gcs_silence_s(now)
+        self._last_gcs_rx = now
+        if silence is not None and silence >= self.params.get("COM_DL_LOSS_T"):
+            text = f"ground link regained after {silence:.1f} s ({self.sm.state.value})"
+            log.warning(text)
+            self.statustext(M.MAV_SEVERITY_NOTICE, text)
+
+    def _on_refused_frame(self, gl: GcsLink, msg: Any, reason: str) -> None:
+        """``gl`` dropped ``msg`` (unsigned, bad signature, invalid field): answer it."""
+        self.counts["refused_frames"] += 1
+        self._refuse(gl, msg, reason)
+
+    def _refuse(self, gl: GcsLink, msg: Any, reason: str) -> None:
+        """Answer a command, parameter write or mission message we will not take: COMMAND_ACK
+        DENIED (PARAM_VALUE echo, MISSION_ACK DENIED) and a STATUSTEXT (at most 2 per second
+        and link); other messages are only counted."""
+        kind = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if hasattr(msg, "target_component") and not self._for_us(msg):
+            return
+        if kind.startswith("COMMAND_") and kind != "COMMAND_ACK":
+            gl.link.send(M.MAVLink_command_ack_message(msg.command, M.MAV_RESULT_DENIED, 0, 0,
+                                                       *src))  # fmt: skip
+            what = f"command {msg.command}"
+        elif kind == "PARAM_SET":
+            name = msg.param_id
+            name = name.decode("ascii", "replace") if isinstance(name, bytes) else str(name)
+            if name in self.params:
+                gl.link.send(self.param_protocol.param_value(name))
+            what = f"param {name}"
+        elif kind in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL",
+                      "MISSION_SET_CURRENT"):  # fmt: skip
+            gl.link.send(M.MAVLink_mission_ack_message(*src, M.MAV_MISSION_DENIED))
+            what = kind.lower()
+        elif kind.startswith("PARAM_") or kind.startswith("MISSION_") or kind == "SET_MODE":
+            what = kind.lower()
+        else:
+            return
+        self.counts["acks_not_accepted"] += 1
+        now = time.monotonic()
+        key = id(gl)
+        if now - self._refusal_text_at.get(key, -math.inf) < 0.5:
+            log.debug("%s: %s from %d/%d refused: %s", gl.link.name, what, *src, reason)
+            return
+        self._refusal_text_at[key] = now
+        log.warning("%s: %s from %d/%d refused: %s", gl.link.name, what, *src, reason)
+        gl.link.send(tm.statustext(M.MAV_SEVERITY_WARNING, f"{what} refused: {reason}"))
 
     @staticmethod
     def _for_us(msg: Any) -> bool:
