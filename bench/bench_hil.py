@@ -1,0 +1,103 @@
+"""HIL speed: lockstep speed, real-time jitter and factor, sensor-to-actuator latency, MAVLink
+messages per second through each process.
+
+Run: ``python bench/bench_hil.py`` (``--small`` for a quick check). Targets (issue 4): lockstep
+at least 20x real time at 250 Hz; real-time step jitter p99 at most 1 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from _common import machine  # noqa: E402
+
+from tests.hil_helpers import GroundClient, free_port, process  # noqa: E402
+
+
+def _gains(tmp: Path) -> Path:
+    from controller.design import design_attitude, gains_document, write_json_atomic
+    from plant.params import load_params
+
+    g = Path(os.environ.get("SAUCER_GAINS", "saucer_gains.json"))
+    if g.exists():
+        return g.resolve()
+    p = load_params()
+    path = tmp / "gains.json"
+    write_json_atomic(path, gains_document(design_attitude(p), p))
+    return path
+
+
+def _run(tmp: Path, gains: Path, duration: float, realtime: bool) -> dict:
+    port = free_port()
+    gport = free_port(kind=2)
+    stats = tmp / f"stats_{'rt' if realtime else 'ls'}.json"
+    env = {"SAUCER_GAINS": str(gains)}
+    args = ["hil-plant", "--link", f"tcpin:127.0.0.1:{port}", "--scenario", "paper",
+            "--duration", str(duration), "--stats", str(stats)]
+    if realtime:
+        args.append("--realtime")
+    client = GroundClient(gport)
+    with process(args, env, tmp / "plant.log") as plant, \
+         process(["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--gcs",
+                  f"udpout:127.0.0.1:{gport}", "--truth"], env, tmp / "fc.log"):
+        client.arm_and_takeoff(3.0)
+        t0 = time.time()
+        while plant.poll() is None and time.time() - t0 < duration * 3 + 120:
+            client.pump(0.5)
+    st = json.loads(stats.read_text())
+    wall = st["wall_time_s"]
+    link = st["link"]
+    return {
+        "sim_time_s": st["sim_time_s"],
+        "wall_time_s": wall,
+        "real_time_factor": st["real_time_factor"],
+        "jitter_us": st["jitter_us"],
+        "sensor_to_actuator_latency_us": st["sensor_to_actuator_latency_us"],
+        "plant_messages_per_s": {"sent": link["tx_frames"] / wall,
+                                 "received": link["rx_frames"] / wall},
+    }
+
+
+def run(small: bool = False) -> dict:
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        gains = _gains(tmp)
+        lock = _run(tmp, gains, 10.0 if small else 60.0, realtime=False)
+        rt = _run(tmp, gains, 5.0 if small else 60.0, realtime=True)
+    return {"machine": machine(), "lockstep": lock, "realtime": rt}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--small", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    r = run(a.small)
+    if a.json:
+        print(json.dumps(r, indent=2))
+        return
+    m, ls, rt = r["machine"], r["lockstep"], r["realtime"]
+    print(f"HIL benchmark on {m['cpu']} ({m['cores']} cores)")
+    print(f"  lockstep: {ls['sim_time_s']:.1f} s simulated in {ls['wall_time_s']:.1f} s = "
+          f"x{ls['real_time_factor']:.2f} real time (target >= 20)")
+    lat = ls["sensor_to_actuator_latency_us"]
+    print(f"  sensor-to-actuator latency (lockstep, wall): p50 {lat['p50']:.0f} us, "
+          f"p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us")
+    j = rt["jitter_us"]
+    print(f"  realtime: factor {rt['real_time_factor']:.4f}, step jitter p50 {j['p50']:.0f} us, "
+          f"p99 {j['p99']:.0f} us (target <= 1000), max {j['max']:.0f} us")
+    mps = ls["plant_messages_per_s"]
+    print(f"  MAVLink through hil-plant (lockstep): {mps['sent']:.0f} msg/s out, "
+          f"{mps['received']:.0f} msg/s in")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,21 @@
+"""Every benchmark runs (on a tiny size). Timings are printed by `make bench`, never asserted."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_every_benchmark_runs_small(tmp_path):
+    out = tmp_path / "results.json"
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "run_all.py"), "--small", "--out",
+                        str(out)], capture_output=True, text=True, timeout=600,
+                       stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    res = json.loads(out.read_text())
+    for name in ("bench_plant", "bench_synthesis", "bench_campaign", "bench_hil"):
+        assert "error" not in res[name], res[name]
+    assert res["bench_plant"]["single_steps_per_s"] > 0
+    assert res["bench_hil"]["lockstep"]["real_time_factor"] > 0
