@@ -202,7 +202,34 @@ def run(small: bool = False) -> dict[str, float | int | str]:
     out["polytopic_bound"] = poly.gamma_inf_bound
     out["polytopic_worst_vertex_optimum"] = vertex_opt
     out["polytopic_gap_pct"] = 100.0 * (poly.gamma_inf_bound / vertex_opt - 1.0)
+    out.update(saucer_design(small))
     return out
+
+
+def saucer_design(small: bool = False) -> dict[str, float]:
+    """The saucer's own attitude design (controller/design.py) at its weights: the mixed
+    design's solve time, nominal and over the 8-vertex box, and its H-infinity gaps."""
+    from controller.design import DesignWeights, design_attitude, design_model, generalized_plant
+
+    params = __import__("plant.params", fromlist=["load_params"]).load_params()
+    w = DesignWeights()
+    g = generalized_plant(design_model(params), w)
+    ric = hinf_optimal_level(g["A"], g["Bw_inf"], g["B2"], g["Cz_inf"], g["Dzu_inf"])
+    free = hinf_state_feedback(g["A"], g["Bw_inf"], g["B2"], g["Cz_inf"], None, g["Dzu_inf"])
+    res = {"saucer_riccati_hinf_optimum": ric,
+           "saucer_lmi_hinf_optimum_unconstrained": free.gamma_inf_bound,
+           "saucer_lmi_vs_riccati_gap_pct": 100.0 * (free.gamma_inf_bound / ric - 1.0)}
+    nominal = design_attitude(params, w, robust=False)
+    res["saucer_mixed_nominal_solve_s"] = nominal.result.solve_time
+    res["saucer_mixed_nominal_gamma_inf"] = nominal.gamma_inf
+    res["saucer_mixed_nominal_gap_to_riccati_pct"] = 100.0 * (nominal.gamma_inf / ric - 1.0)
+    if not small:
+        robust = design_attitude(params, w, robust=True)
+        res["saucer_mixed_robust_solve_s"] = robust.result.solve_time
+        res["saucer_design_robust_total_s"] = robust.total_time
+        res["saucer_mixed_robust_gamma_inf"] = robust.gamma_inf
+        res["saucer_mixed_robust_gap_to_riccati_pct"] = 100.0 * (robust.gamma_inf / ric - 1.0)
+    return res
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -254,6 +281,19 @@ def main(argv: list[str] | None = None) -> int:
             fig["polytopic_gap_pct"],
         ),
     ]
+    print("saucer attitude design (9 states, controller/design.py weights):")
+    print(f"  Riccati H-inf optimum {fig['saucer_riccati_hinf_optimum']:.6g}; LMI optimum "
+          f"without region/gain bound {fig['saucer_lmi_hinf_optimum_unconstrained']:.6g} "
+          f"({fig['saucer_lmi_vs_riccati_gap_pct']:+.4f} %)")
+    print(f"  mixed, nominal plant : {fig['saucer_mixed_nominal_solve_s']:.3f} s (target <= 1 s),"
+          f" gamma_inf {fig['saucer_mixed_nominal_gamma_inf']:.4g} = "
+          f"{fig['saucer_mixed_nominal_gap_to_riccati_pct']:+.1f} % above the Riccati optimum "
+          "(pole region and gain bound)")
+    if "saucer_mixed_robust_solve_s" in fig:
+        print(f"  mixed, 8-vertex box  : {fig['saucer_mixed_robust_solve_s']:.3f} s (whole "
+              f"design {fig['saucer_design_robust_total_s']:.1f} s), gamma_inf "
+              f"{fig['saucer_mixed_robust_gamma_inf']:.4g} = "
+              f"{fig['saucer_mixed_robust_gap_to_riccati_pct']:+.1f} % above")
     for name, key, detail, gap in rows:
         gap_text = "" if gap is None else f", H-inf gap to Riccati {gap:+.4f} %"
         inner = key.replace("_solve_s", "_solver_s")
