@@ -308,6 +308,9 @@ class FlightController:
             sim_url, baud=baud, name="sim", timeout_s=1.0, on_invalid=self._on_invalid_sim
         )
         self.log_interval_s = log_interval_s
+        self.estimate_error = {"samples": 0, **{f"{a}_{k}": 0.0 for a in ("max", "sumsq")
+                                                for k in ("attitude_deg", "position_m",
+                                                          "velocity_mps")}}
         self.counts = {
             "sensor_steps": 0, "gps": 0, "truth": 0, "no_estimate_steps": 0, "sim_restarts": 0,
             "sim_losses": 0,
@@ -396,6 +399,7 @@ class FlightController:
 
     def _truth(self, m: Any) -> None:
         if not self.truth_mode:
+            self._estimate_error(m)
             return
         self.counts["truth"] += 1
         if self.autopilot.origin is None:
@@ -480,10 +484,36 @@ class FlightController:
         finally:
             self.log_counters()
 
+    def _estimate_error(self, m: Any) -> None:
+        """With a real estimator, compare its estimate with the plant's ground truth
+        (HIL_STATE_QUATERNION, when the plant sends it) and keep the error statistics."""
+        est = self.autopilot.estimate
+        origin = self.autopilot.origin
+        if est is None or origin is None:
+            return
+        truth = hil_state_to_truth(m, origin)
+        qe, qt = np.asarray(est.quat, float), truth.quat
+        att_deg = math.degrees(2.0 * math.acos(min(1.0, abs(float(np.dot(qe, qt))))))
+        pos_m = float(np.linalg.norm(np.asarray(est.pos_ned) - truth.pos_ned))
+        vel_ms = float(np.linalg.norm(np.asarray(est.vel_ned) - truth.vel_ned))
+        e = self.estimate_error
+        e["samples"] += 1
+        for k, v in (("attitude_deg", att_deg), ("position_m", pos_m), ("velocity_mps", vel_ms)):
+            e[f"max_{k}"] = max(e[f"max_{k}"], v)
+            e[f"sumsq_{k}"] += v * v
+
     def log_counters(self) -> None:
-        """Log every counter (links, law, loop)."""
+        """Log every counter (links, law, loop) and the estimate's error against truth."""
         self.sim.log_counters()
         self.autopilot.log_counters()
+        e = self.estimate_error
+        if e["samples"]:
+            n = e["samples"]
+            log.info("estimate vs truth over %d samples: attitude rms %.2f max %.2f deg, "
+                     "position rms %.2f max %.2f m, velocity rms %.2f max %.2f m/s", n,
+                     math.sqrt(e["sumsq_attitude_deg"] / n), e["max_attitude_deg"],
+                     math.sqrt(e["sumsq_position_m"] / n), e["max_position_m"],
+                     math.sqrt(e["sumsq_velocity_mps"] / n), e["max_velocity_mps"])
         log.info(
             "fc: %s law: %s",
             " ".join(f"{k}={v}" for k, v in self.counts.items()),

@@ -8,21 +8,22 @@ import json
 import subprocess
 import time
 
+import numpy as np
 import pytest
 
 from controller.metrics import attitude_summary
 from tests.hil_helpers import GroundClient, free_port, have_socat, process
 
 
-def _fly_paper(tmp_path, plant_link: str, fc_sim: str, gains_path, extra_fc=()):
+def _fly_paper(tmp_path, plant_link: str, fc_sim: str, gains_path, extra_fc=(), truth=True):
     gport = free_port(kind=2)
     stats = tmp_path / "plant_stats.json"
     env = {"SAUCER_GAINS": str(gains_path)}
     client = GroundClient(gport)
     with process(["hil-plant", "--link", plant_link, "--scenario", "paper", "--duration",
                   "45", "--stats", str(stats)], env, tmp_path / "plant.log") as plant, \
-         process(["hil-fc", "--sim", fc_sim, "--gcs", f"udpout:127.0.0.1:{gport}", "--truth",
-                  *extra_fc], env, tmp_path / "fc.log"):
+         process(["hil-fc", "--sim", fc_sim, "--gcs", f"udpout:127.0.0.1:{gport}",
+                  *(["--truth"] if truth else []), *extra_fc], env, tmp_path / "fc.log"):
         client.arm_and_takeoff(3.0)
         # fly until the plant has simulated its 45 s (lockstep: faster than real time)
         t0 = time.time()
@@ -43,6 +44,29 @@ def _check_flight(client):
     assert s["settling_time_s"] is not None and s["settling_time_s"] < 5.0, (s, a[-300::20])
     assert max(s["peak_roll_dev_deg"], s["peak_pitch_dev_deg"]) < 20.0, s
     return s
+
+
+def test_lockstep_with_the_estimator_holds_and_logs_its_error(tmp_path, paper_gains):
+    """hil-fc on its own estimator (HIL_SENSOR + HIL_GPS), with the plant's truth used only to
+    log the estimate's error."""
+    import re
+
+    _, gains_path = paper_gains
+    port = free_port()
+    client, _ = _fly_paper(tmp_path, f"tcpin:127.0.0.1:{port}", f"tcp:127.0.0.1:{port}",
+                           gains_path, extra_fc=("--log-interval", "5"), truth=False)
+    alt = dict(client.alt)
+    hover = [v for t, v in alt.items() if 15 < t < 40]
+    assert min(hover) > 2.0 and max(hover) < 4.0
+    a = client.attitude_array()
+    assert np.max(np.abs(a[a[:, 0] > 10, 1:3])) < 20.0
+    lines = re.findall(r"estimate vs truth over (\d+) samples: attitude rms ([\d.]+) max "
+                       r"([\d.]+) deg, position rms ([\d.]+)", (tmp_path / "fc.log").read_text())
+    assert lines, "the estimate's error against truth is not logged"
+    n, att_rms, att_max, pos_rms = (float(v) for v in lines[-1])
+    assert n > 5000 and att_rms < 3.0 and pos_rms < 0.5
+    print("estimator flight: attitude error rms", att_rms, "max", att_max, "position rms",
+          pos_rms)
 
 
 def test_lockstep_tcp_flies_the_paper_scenario(tmp_path, paper_gains):
