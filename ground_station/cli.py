@@ -92,7 +92,7 @@ def _link_corrupt(counters: dict[str, int]) -> int:
 def monitor(args: argparse.Namespace) -> int:
     """Receive, log and display until ``--duration`` s pass or SIGINT/SIGTERM."""
     from ground_station.rerun_view import TelemetryMapper, open_recording
-    from ground_station.tlog import TlogWriter
+    from ground_station.tlog import SeriesBuilder, TlogWriter
     from hil.link import Link, LinkError, listen_url, read_signing_key
     from hil.wire import mavlink2
 
@@ -124,6 +124,7 @@ def monitor(args: argparse.Namespace) -> int:
     procs, urls = _viewer_sinks(args, out / "rerun-viewer.log")
     rec = open_recording(rrd=rrd_path, grpc_urls=urls)
     mapper = TelemetryMapper(rec)
+    live = SeriesBuilder()  # the live figures, from the same arrays a replay builds
     print(f"listening on {args.connect}; logging to {tlog_path}, {rrd_path}", file=sys.stderr)
     deadline = time.monotonic() + args.duration if args.duration else None
     heartbeat = mavlink2.MAVLink_heartbeat_message(
@@ -140,6 +141,7 @@ def monitor(args: argparse.Namespace) -> int:
                 if frame:
                     writer.write(frame, t_us)
                     mapper.log(msg, t_us / 1e6)
+                    live.add(t_us / 1e6, msg)
             mapper.link_corrupt = _link_corrupt(link.counters())
             writer.poll()
             mapper.tick(now)
@@ -160,7 +162,20 @@ def monitor(args: argparse.Namespace) -> int:
         f"wrote {tlog_path} ({writer.records} records), {rrd_path}",
         file=sys.stderr,
     )
+    _write_live_summary(live, out / "live_summary.json", args.gust_time)
     return 0
+
+
+def _write_live_summary(live, path: Path, gust_time: float) -> None:
+    """The flight's figures as the station saw them live (``hil-gcs report`` on the
+    ``.tlog`` must give the same)."""
+    from controller.design import write_json_atomic
+    from ground_station.report import summarize
+
+    series = live.build()
+    if series.t.size == 0:
+        return
+    write_json_atomic(path, summarize(series, gust_time=gust_time))
 
 
 def replay(args: argparse.Namespace) -> int:
@@ -262,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--rrd", help="Rerun recording to save (default DIR/flight.rrd)")
     m.add_argument("--duration", type=float, help="stop after this many seconds")
     m.add_argument("--quiet-link", action="store_true", help="do not send the 1 Hz GCS heartbeat")
+    m.add_argument("--gust-time", type=float, default=20.0,
+                   help="gust time (s of FC time) for the live figures in DIR/live_summary.json "
+                        "(default 20)")
     m.add_argument("--bind", metavar="ADDR",
                    help="address a listening --connect (udpin:, tcpin:) may bind beyond loopback "
                         "(default 127.0.0.1 only; see docs/safety.md)")
@@ -324,10 +342,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--timeout", type=float, default=60.0, help="time allowed for each phase in s (60)"
     )
     lnd.set_defaults(func=lambda a: takeoff_mod.run_land(a.connect, a.timeout))
-    from ground_station import catalogue, export
+    from ground_station import catalogue, export, mission
 
     catalogue.add_cli(sub)
     export.add_cli(sub)
+    mission.add_cli(sub)
     return parser
 
 

@@ -279,39 +279,59 @@ def _zero_order_hold(t: np.ndarray, t_src: np.ndarray, values: np.ndarray) -> np
     return out
 
 
-def load_series(path: str | Path) -> FlightSeries:
-    """Extract the attitude, actuator and position time series of a ``.tlog`` into arrays."""
-    att: list = []
-    act: list = []
-    pos: list = []
-    alt: list = []
-    cmd: list = []
-    counts: dict[str, int] = {}
-    t_first: float | None = None
-    for t_log, msg in read_messages(path):
-        if t_first is None:
-            t_first = t_log
-        rel = t_log - t_first
+class SeriesBuilder:
+    """Accumulates messages into a :class:`FlightSeries`: the one path used both by the live
+    monitor (message by message, as they arrive) and by :func:`load_series` (from a log), so
+    that a live summary and a replayed one are computed from the same arrays."""
+
+    def __init__(self) -> None:
+        self.att: list = []
+        self.act: list = []
+        self.pos: list = []
+        self.alt: list = []
+        self.cmd: list = []
+        self.counts: dict[str, int] = {}
+        self.t_first: float | None = None
+
+    def add(self, t_log: float, msg) -> None:
+        """Take one decoded message received at log time ``t_log`` (s since the epoch)."""
+        if self.t_first is None:
+            self.t_first = t_log
+        rel = t_log - self.t_first
         kind = msg.get_type()
-        counts[kind] = counts.get(kind, 0) + 1
+        self.counts[kind] = self.counts.get(kind, 0) + 1
         boot = getattr(msg, "time_boot_ms", None)
         tb = boot / 1000.0 if boot is not None else None
         if kind == "ATTITUDE":
-            att.append(
+            self.att.append(
                 (tb, rel, math.degrees(msg.roll), math.degrees(msg.pitch), math.degrees(msg.yaw))
             )
-            continue
+            return
         u = actuators_from_message(msg)
         if u is not None:
             tb = msg.time_usec / 1e6  # both carry time since FC boot in us
-            act.append((tb, rel, *u))
+            self.act.append((tb, rel, *u))
         elif kind == "LOCAL_POSITION_NED":
-            pos.append((tb, rel, msg.x, msg.y, msg.z))
+            self.pos.append((tb, rel, msg.x, msg.y, msg.z))
         elif kind == "GLOBAL_POSITION_INT":
-            alt.append((tb, rel, msg.relative_alt / 1000.0))
+            self.alt.append((tb, rel, msg.relative_alt / 1000.0))
         elif kind == "ATTITUDE_TARGET" and not (msg.type_mask & 0x80):
-            cmd.append((tb, rel, *quaternion_to_euler_deg(tuple(msg.q))))
+            self.cmd.append((tb, rel, *quaternion_to_euler_deg(tuple(msg.q))))
 
+    def build(self) -> FlightSeries:
+        """The arrays of everything added so far."""
+        return _build_series(self.att, self.act, self.pos, self.alt, self.cmd, self.counts)
+
+
+def load_series(path: str | Path) -> FlightSeries:
+    """Extract the attitude, actuator and position time series of a ``.tlog`` into arrays."""
+    b = SeriesBuilder()
+    for t_log, msg in read_messages(path):
+        b.add(t_log, msg)
+    return b.build()
+
+
+def _build_series(att, act, pos, alt, cmd, counts) -> FlightSeries:
     use_boot = bool(att) and any(r[0] for r in att)
     base = "boot" if use_boot else "log"
 

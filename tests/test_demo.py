@@ -36,3 +36,11 @@ def test_demo_leaves_a_complete_run_folder(tmp_path, paper_gains):
     assert hover["peak_pitch_dev_deg"] > 3.0  # it leaned into the 3 m/s gust
     assert hover["settling_time_s"] is not None and hover["settling_time_s"] < 5.0
     assert "files in" in r.stdout
+    # the figures the station computed live equal those of the replayed log (hil-gcs report)
+    live = json.loads((out / "live_summary.json").read_text())
+    rep = subprocess.run([str(BIN / "hil-gcs"), "report", str(out / "flight.tlog"), "--out",
+                          str(tmp_path / "replay")], capture_output=True, text=True,
+                         timeout=120)
+    assert rep.returncode == 0, rep.stderr
+    replayed = json.loads((tmp_path / "replay" / "summary.json").read_text())["attitude"]
+    assert live == replayed

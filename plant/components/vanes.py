@@ -42,7 +42,7 @@ def vane_coefficients(delta, p):
     m = p[P_VM]
     ds = p[P_VSTALL]
     e1 = math.exp(-m * (delta - ds))
-    e2 = math.exp(m * (delta + ds))
+    e2 = math.exp(2.0 * m * ds) / e1  # = exp(m (delta + ds)), one exp instead of two
     blend = (1.0 + e1 + e2) / ((1.0 + e1) * (1.0 + e2))
     sd = math.sin(delta)
     cl_lin = p[P_VA] * delta
