@@ -20,6 +20,7 @@ import numpy as np
 from hil.autopilot import heartbeat as hb
 from hil.autopilot import telemetry as tm
 from hil.autopilot.commands import CommandContext, handle_command
+from hil.autopilot.mission import MISSION_MESSAGES, MissionManager
 from hil.autopilot.params import ParamProtocol, ParamRegistry, default_registry
 from hil.autopilot.state_machine import FlightState, FlightStateMachine, Status, Transition
 from hil.link import Link
@@ -91,6 +92,7 @@ class Autopilot:
         self.param_protocol = ParamProtocol(self.params, tm.statustext)
         self.health = health or tm.SensorHealth()
         self.sm = FlightStateMachine(self.params, on_transition=self._on_transition)
+        self.mission = MissionManager(self)
         self.links = [
             GcsLink(
                 Link(url, source_system=SYSID, source_component=COMPID, name=f"gcs {url}",
@@ -170,6 +172,7 @@ class Autopilot:
     def update_state_machine(self, now: float | None = None) -> None:
         """Automatic transitions (call once per control step, before asking for the target)."""
         self.sm.update(self.status(now))
+        self.mission.update(self.status(now))
 
     def step(self, now: float | None = None) -> None:
         """Serve every ground-station link: incoming messages, then due streams."""
@@ -189,6 +192,7 @@ class Autopilot:
                 out = self.build(msg_id, now)
                 if out is not None and out is not NotImplemented:
                     gl.link.send(out)
+        self.mission.step(now)
 
     def close(self) -> None:
         """Close every ground-station link."""
@@ -277,7 +281,7 @@ class Autopilot:
                 to_ned=self._to_ned,
                 home_alt_m=None if self.home is None else self.home.alt_m,
             )
-            reply = handle_command(ctx, msg)
+            reply = self.mission.command(ctx.status, msg) or handle_command(ctx, msg)
             ack = M.MAVLink_command_ack_message(
                 msg.command, reply.result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
             )
@@ -293,6 +297,11 @@ class Autopilot:
                     gl.link.send(tm.statustext(M.MAV_SEVERITY_WARNING, reply.reason))
             else:
                 log.info("command %d accepted %s", msg.command, reply.reason)
+        elif kind in MISSION_MESSAGES:
+            if not self._for_us(msg):
+                self.counts["not_for_us"] += 1
+                return
+            self.mission.handle(gl.link, msg, now)
         elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             if not self._for_us(msg):
                 self.counts["not_for_us"] += 1
@@ -337,7 +346,7 @@ class Autopilot:
         time_boot_ms = int(self.sim_time_s * 1000.0) & 0xFFFFFFFF
         e = self.estimate
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return hb.heartbeat(self.sm.state, self.ready(now), self.sm.failsafe)
+            return hb.heartbeat(self.sm.state, self.ready(now), self.sm.failsafe, self.sm.mission)
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             return tm.sys_status(self.health.healthy_bits(now), self.ready(now))
         if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:

@@ -7,6 +7,13 @@
        |                |                                                          touchdown
        +--auto-disarm---+------------------- LANDED <-----------------------------------+
 
+* Mission mode (``start_mission``, PX4's AUTO.MISSION): ``mission`` is set and the mission
+  executor (``hil.autopilot.mission``) flies: from the ground it takes off
+  (``mission_takeoff``: TAKING_OFF, then MISSION instead of HOVER), in MISSION it moves the
+  hold point along the legs (``set_mission_point``), and it lands (``mission_land``). Hold,
+  take-off and land commands, the failsafes and touchdown leave mission mode (MISSION -> HOVER
+  on hold: the mission is paused where the vehicle is).
+
 * Arming needs a healthy estimator and sensors (``Status.ready``), else TEMPORARILY_REJECTED.
 * MAVSDK never sends a disarm after landing: LANDED disarms by itself after COM_DISARM_LAND;
   ARMED without a take-off disarms after COM_DISARM_PRFLT (0 = never).
@@ -47,6 +54,7 @@ TOUCHDOWN_SPEED = 0.25  # ... and slower than this vertically (m/s) ...
 TOUCHDOWN_TIME_S = 1.0  # ... for this long: landed
 LAND_TARGET_BELOW_M = 1.0  # landing target under the ground, so the descent ends on contact
 MAX_TARGET_DISTANCE_M = 1000.0  # a take-off or land point farther than this is refused
+DEFAULT_MAX_SPEED = 3.0  # m/s, horizontal speed limit outside missions (the law's default)
 
 
 class FlightState(Enum):
@@ -56,12 +64,15 @@ class FlightState(Enum):
     ARMED = "armed"  # on the ground, motors allowed, waiting for a take-off
     TAKING_OFF = "taking_off"
     HOVER = "hover"  # holding a point
+    MISSION = "mission"  # flying a mission: the mission executor moves the hold point
     LANDING = "landing"
     LANDED = "landed"  # touched down, armed, disarming soon
 
     @property
     def in_air(self) -> bool:
-        return self in (FlightState.TAKING_OFF, FlightState.HOVER, FlightState.LANDING)
+        return self in (
+            FlightState.TAKING_OFF, FlightState.HOVER, FlightState.MISSION, FlightState.LANDING,
+        )  # fmt: skip
 
 
 class Params(Protocol):
@@ -88,12 +99,14 @@ class Status:
 @dataclass(frozen=True, slots=True)
 class Target:
     """What the control law tracks: hold point ``pos_ned`` (m), ``yaw`` (rad), vertical rate
-    limits ``climb_rate_max`` and ``descent_rate_max`` (m/s, both positive)."""
+    limits ``climb_rate_max`` and ``descent_rate_max`` (m/s, both positive), horizontal speed
+    limit ``max_speed`` (m/s; a mission's commanded speed, else the law's default 3 m/s)."""
 
     pos_ned: np.ndarray
     yaw: float
     climb_rate_max: float
     descent_rate_max: float
+    max_speed: float = DEFAULT_MAX_SPEED
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,6 +143,8 @@ class FlightStateMachine:
     home_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     history: list[Transition] = field(default_factory=list)
     failsafe: str | None = None
+    mission: bool = False  # mission mode selected (PX4 AUTO.MISSION)
+    _mission_speed: float = DEFAULT_MAX_SPEED
     _since: float = 0.0
     _point: np.ndarray = field(default_factory=lambda: np.zeros(3))
     _yaw: float = 0.0
@@ -149,12 +164,23 @@ class FlightStateMachine:
         return {
             FlightState.TAKING_OFF: mavlink2.MAV_LANDED_STATE_TAKEOFF,
             FlightState.HOVER: mavlink2.MAV_LANDED_STATE_IN_AIR,
+            FlightState.MISSION: mavlink2.MAV_LANDED_STATE_IN_AIR,
             FlightState.LANDING: mavlink2.MAV_LANDED_STATE_LANDING,
         }.get(self.state, mavlink2.MAV_LANDED_STATE_ON_GROUND)
 
     def altitude(self, pos_ned: np.ndarray) -> float:
         """Height above home (m) of an NED position."""
         return float(self.home_ned[2] - pos_ned[2])
+
+    @property
+    def point(self) -> np.ndarray:
+        """The current hold point (NED, m), a copy."""
+        return self._point.copy()
+
+    @property
+    def yaw_setpoint(self) -> float:
+        """The current yaw setpoint (rad)."""
+        return self._yaw
 
     def target(self) -> Target | None:
         """What the law must track now, or None when it must not run (on the ground)."""
@@ -165,6 +191,10 @@ class FlightStateMachine:
             rates = (p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_Z_VEL_MAX_DN"))
         elif self.state is FlightState.LANDING:
             rates = (p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_LAND_SPEED"))
+        elif self.state is FlightState.MISSION:
+            rates = (p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_Z_VEL_MAX_DN"))
+            return Target(self._point.copy(), self._yaw, float(rates[0]), float(rates[1]),
+                          max(DEFAULT_MAX_SPEED, self._mission_speed))  # fmt: skip
         else:
             return None
         return Target(self._point.copy(), self._yaw, float(rates[0]), float(rates[1]))
@@ -202,7 +232,7 @@ class FlightStateMachine:
         or over ``north_east`` (m)."""
         if not self.armed:
             return Outcome(DENIED, "not armed")
-        if self.state in (FlightState.HOVER, FlightState.LANDING):
+        if self.state in (FlightState.HOVER, FlightState.MISSION, FlightState.LANDING):
             return Outcome(DENIED, f"already flying ({self.state.value})")
         if not status.ready or status.pos_ned is None:
             return Outcome(TEMPORARILY_REJECTED, "estimator not ready")
@@ -214,6 +244,7 @@ class FlightStateMachine:
         if point is None:
             return Outcome(DENIED, "take-off point too far or not finite")
         self._point = np.array([point[0], point[1], self.home_ned[2] - altitude_m])
+        self.mission = False
         if self.state is not FlightState.TAKING_OFF:
             self._yaw = status.yaw
             self._go(FlightState.TAKING_OFF, status.time_s, f"take-off to {altitude_m:.2f} m")
@@ -221,6 +252,7 @@ class FlightStateMachine:
 
     def land(self, status: Status, north_east: tuple[float, float] | None = None) -> Outcome:
         """Descend to touchdown at the current point (or ``north_east``)."""
+        self.mission = False
         if not self.armed:
             return Outcome(DENIED, "not flying")
         if self.state in (FlightState.LANDING, FlightState.LANDED):
@@ -235,15 +267,61 @@ class FlightStateMachine:
         return Outcome(ACCEPTED)
 
     def hold(self, status: Status) -> Outcome:
-        """Hold the current point (in the air); on the ground nothing changes."""
+        """Hold the current point (in the air); on the ground nothing changes. Leaves mission
+        mode (a mission is paused where the vehicle is)."""
         self.failsafe = None if self.failsafe == "link lost" else self.failsafe
         self._link_lost_at = None
-        if self.state in (FlightState.TAKING_OFF, FlightState.LANDING):
+        self.mission = False
+        if self.state in (FlightState.TAKING_OFF, FlightState.LANDING, FlightState.MISSION):
             if status.pos_ned is None:
                 return Outcome(TEMPORARILY_REJECTED, "no position estimate")
             self._point = np.array(status.pos_ned, dtype=float)
             self._go(FlightState.HOVER, status.time_s, "hold command")
         return Outcome(ACCEPTED)
+
+    # ------------------------------------------------------------------ mission mode
+
+    def start_mission(self, status: Status) -> Outcome:
+        """Select mission mode. Disarmed or on the ground the executor takes off once armed; in
+        the air the vehicle goes to MISSION at its hold point (the current position while taking
+        off or landing is kept as it is, resp. taken)."""
+        if self.state is FlightState.LANDED:
+            return Outcome(DENIED, "landed: wait for the auto-disarm, then arm again")
+        if self.state is FlightState.LANDING:
+            if status.pos_ned is None:
+                return Outcome(TEMPORARILY_REJECTED, "no position estimate")
+            self._point = np.array(status.pos_ned, dtype=float)
+        self.mission = True
+        self.failsafe = None if self.failsafe == "link lost" else self.failsafe
+        self._link_lost_at = None
+        if self.state in (FlightState.HOVER, FlightState.LANDING):
+            self._go(FlightState.MISSION, status.time_s, "mission start")
+        return Outcome(ACCEPTED)
+
+    def mission_takeoff(
+        self, status: Status, altitude_m: float, north_east: tuple[float, float] | None = None
+    ) -> Outcome:
+        """The mission's take-off: as :meth:`takeoff`, then MISSION (not HOVER) at altitude."""
+        out = self.takeoff(status, altitude_m, north_east)
+        if out.accepted:
+            self.mission = True
+        return out
+
+    def set_mission_point(self, pos_ned: np.ndarray, yaw: float, speed: float) -> None:
+        """The executor's hold point (NED, m), yaw (rad) and speed (m/s); only in MISSION."""
+        if self.state is FlightState.MISSION:
+            self._point = np.array(pos_ned, dtype=float)
+            self._yaw = float(yaw)
+            self._mission_speed = float(speed)
+
+    def mission_land(
+        self, status: Status, north_east: tuple[float, float] | None = None
+    ) -> Outcome:
+        """The mission's landing: as :meth:`land`, staying in mission mode until touchdown."""
+        out = self.land(status, north_east)
+        if out.accepted and self.state is FlightState.LANDING:
+            self.mission = True
+        return out
 
     # ------------------------------------------------------------------ automatic transitions
 
@@ -266,6 +344,7 @@ class FlightStateMachine:
         if status.pos_ned is None or not status.ready:
             if self.state is not FlightState.LANDING:
                 self.failsafe = "estimator"
+                self.mission = False
                 point = self._point[:2] if status.pos_ned is None else status.pos_ned[:2]
                 self._start_landing(t, point, "failsafe: estimator not healthy")
             return
@@ -273,7 +352,8 @@ class FlightStateMachine:
         alt = self.altitude(status.pos_ned)
         if self.state is FlightState.TAKING_OFF:
             if alt >= self.altitude(self._point) - TAKEOFF_TOLERANCE_M:
-                self._go(FlightState.HOVER, t, f"take-off altitude reached ({alt:.2f} m)")
+                nxt = FlightState.MISSION if self.mission else FlightState.HOVER
+                self._go(nxt, t, f"take-off altitude reached ({alt:.2f} m)")
         elif self.state is FlightState.LANDING:
             vz = abs(float(status.vel_ned[2])) if status.vel_ned is not None else 0.0
             if alt < TOUCHDOWN_ALT_M and vz < TOUCHDOWN_SPEED:
@@ -327,6 +407,8 @@ class FlightStateMachine:
         old = self.state
         self.state = new
         self._since = t
+        if new in (FlightState.HOVER, FlightState.LANDED, FlightState.DISARMED):
+            self.mission = False
         if new is FlightState.DISARMED:
             self.failsafe = None
             self._link_lost_at = None
