@@ -212,7 +212,7 @@ def pid_baseline(m: DesignModel, bandwidth: float = 8.0, zeta: float = 0.8,
     """PID gains per axis placing a second-order attitude response at ``bandwidth`` (rad/s)
     with damping ``zeta`` on the decoupled design model (the cross-coupling is ignored, as a
     hand-tuned PID would). The defaults are the slowest integral and a bandwidth well above the
-    rotor's gyroscopic coupling (h / I = 8 rad/s) with which the decoupled PID still flies the
+    rotor's gyroscopic coupling (h / I = 5.3 rad/s) with which the decoupled PID still flies the
     paper scenario; at 4 rad/s, or with a faster integral, it loses the vehicle."""
     b = np.diag(m.B2[3:6, :])
     kp = bandwidth ** 2 / b

@@ -91,6 +91,7 @@ class OuterLoopGains:
     vz_p: float = 3.0  # (m/s^2)/(m/s)
     vz_i: float = 1.5  # (m/s^2)/m
     max_tilt: float = math.radians(25.0)
+    max_tilt_rate: float = math.radians(15.0)  # rad/s slew of the roll/pitch setpoints
     max_accel_z: float = 4.0  # m/s^2
     ground_clearance: float = 0.35  # m above home below which integrators stay frozen
 
@@ -146,8 +147,9 @@ def _law_kernel(pos, vel, quat, rates, tpos, tyaw, mode, lim, og, K, trim, drive
                 hover, g0, dt, xi, vel_int, vz_int, saturated, u, sat, att_sp):
     """The control law for N vehicles (state arrays updated in place). ``lim`` = (max climb,
     max descent, max speed) m/s; ``og`` = outer-loop gains in OuterLoopGains order."""
-    pos_p, vel_p, vel_i, alt_p, vz_p, vz_i, max_tilt, max_az, clearance = (
-        og[0], og[1], og[2], og[3], og[4], og[5], og[6], og[7], og[8])
+    pos_p, vel_p, vel_i, alt_p, vz_p, vz_i, max_tilt, max_az, clearance, tilt_rate = (
+        og[0], og[1], og[2], og[3], og[4], og[5], og[6], og[7], og[8], og[9])
+    slew = tilt_rate * dt
     for i in range(pos.shape[0]):
         qw, qx, qy, qz = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
         roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
@@ -184,6 +186,10 @@ def _law_kernel(pos, vel, quat, rates, tpos, tyaw, mode, lim, og, K, trim, drive
         g_eff = g0 - a_down
         theta_sp = min(max_tilt, max(-max_tilt, -math.atan2(a_fwd, g_eff)))
         phi_sp = min(max_tilt, max(-max_tilt, math.atan2(a_right * math.cos(theta_sp), g_eff)))
+        # slew-limit the tilt setpoints (the previous ones are kept in att_sp): a step of the
+        # outer loops must not drive the vanes into their stops
+        phi_sp = min(att_sp[i, 0] + slew, max(att_sp[i, 0] - slew, phi_sp))
+        theta_sp = min(att_sp[i, 1] + slew, max(att_sp[i, 1] - slew, theta_sp))
         yaw_sp = tyaw[i]
         # attitude loop: u = trim + K x, x = [attitude - setpoint, rates, integrals]
         e0 = roll - phi_sp
@@ -243,7 +249,7 @@ class FlightControlLaw:
         self.gains = gains or OuterLoopGains()
         g = self.gains
         self._og = np.array([g.pos_p, g.vel_p, g.vel_i, g.alt_p, g.vz_p, g.vz_i, g.max_tilt,
-                             g.max_accel_z, g.ground_clearance])
+                             g.max_accel_z, g.ground_clearance, g.max_tilt_rate])
         self.dt = float(dt)
         self._n = 0
         self.reset(1)
@@ -352,7 +358,8 @@ class TupleLawAdapter:
                        np.asarray(estimate.rates, float))
         tgt = Target(pos_ned=np.asarray(target.pos_ned, float), yaw=float(target.yaw),
                      mode="fly", max_climb=float(target.climb_rate_max),
-                     max_descent=float(target.descent_rate_max))
+                     max_descent=float(target.descent_rate_max),
+                     max_speed=float(getattr(target, "max_speed", Target.max_speed)))
         self.last = self.law.update(est, tgt)
         c = self.last
         return (c.throttle, c.roll, c.pitch, c.yaw)

@@ -142,6 +142,13 @@ def summarize(rec: FlightRecord, scenario: Scenario, hold: np.ndarray, diverged:
                          actuators=d[:, 16:20])
     pos_err = np.linalg.norm(d[:, 7:10] - hold[None, :], axis=1)
     after = d[:, 0] >= gust
+    # what the attitude loop answers for: attitude minus its setpoint (the outer loops lean the
+    # vehicle into the wind; that lean is not an error of the attitude controller)
+    track = np.abs(d[:, 1:4] - d[:, 4:7])
+    track[:, 2] = np.abs((d[:, 3] - d[:, 6] + 180.0) % 360.0 - 180.0)
+    for j, ax in enumerate(("roll", "pitch", "yaw")):
+        s[f"peak_{ax}_tracking_error_deg"] = float(np.max(track[after, j])) if after.any() \
+            else None
     s.update({
         "controller": rec.controller,
         "scenario": scenario.name,

@@ -187,9 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     if len(records) == 2:
         h, p = (summary["controllers"].get("h2hinf"), summary["controllers"].get("pid"))
         if h and p:
-            peak = max(h[f"peak_{ax}_dev_deg"] for ax in ("roll", "pitch", "yaw"))
-            peak_pid = max(p[f"peak_{ax}_dev_deg"] for ax in ("roll", "pitch", "yaw"))
+            axes = ("roll", "pitch", "yaw")
+            peak = max(h[f"peak_{ax}_dev_deg"] for ax in axes)
+            peak_pid = max(p[f"peak_{ax}_dev_deg"] for ax in axes)
             summary["h2hinf_beats_pid_on_peak_attitude"] = bool(peak < peak_pid)
+            err = max(h[f"peak_{ax}_tracking_error_deg"] for ax in axes)
+            err_pid = max(p[f"peak_{ax}_tracking_error_deg"] for ax in axes)
+            summary["h2hinf_beats_pid_on_peak_tracking_error"] = bool(err < err_pid)
     write_json_atomic(out / "summary.json", summary)
     from ground_station.catalogue import try_record_run
 

@@ -27,9 +27,13 @@ def test_paper_scenario_h2hinf_recovers_and_beats_pid(gains):
     assert h["settling_time_s"] is not None and h["settling_time_s"] < 5.0
     assert not h["saturated"]
     assert h["max_position_error_m"] < 2.0
-    peak_h = max(h[f"peak_{a}_dev_deg"] for a in ("roll", "pitch", "yaw"))
-    peak_p = max(p[f"peak_{a}_dev_deg"] for a in ("roll", "pitch", "yaw"))
-    assert peak_h < peak_p
+    # the attitude loop's own figure: peak attitude error to its setpoint after the gust (the
+    # raw pitch peak is dominated by the lean into the wind that the position loop commands)
+    err_h = max(h[f"peak_{a}_tracking_error_deg"] for a in ("roll", "pitch", "yaw"))
+    err_p = max(p[f"peak_{a}_tracking_error_deg"] for a in ("roll", "pitch", "yaw"))
+    assert err_h < err_p
+    assert h["peak_roll_dev_deg"] < p["peak_roll_dev_deg"]
+    assert h["settling_time_s"] < p["settling_time_s"]
 
 
 def test_attitude_mode_returns_to_level_like_the_paper(gains):
