@@ -6,9 +6,12 @@ intensity, initial roll and pitch), the truth-noise levels (each flight has its 
 number of flights, the sampling (Latin hypercube or random, seeded), the duration, the pass/fail
 criteria and the designs to compare. Every design flies every sample.
 
-The engine flies a chunk of flights together: the plant with :class:`plant.sim.BatchSimulator`
-at 1 kHz, the law with :meth:`controller.law.FlightControlLaw.update_batch` at 250 Hz, the wind
-of every flight computed per physics step by one compiled kernel. Each flight of a chunk is the
+The engine flies a chunk of samples with every design together: the plant state and parameters
+of all vehicles in a :class:`plant.sim.BatchSimulator`, stepped at 1 kHz by the plant's own RK4
+(``plant.vehicle.rk4_inplace``, the four physics steps of a control period in one parallel call
+with a new wind at each step: :func:`rk4_batch_wind_sequence`), the law of each design with
+:meth:`controller.law.FlightControlLaw.update_batch` at 250 Hz, the wind of every flight computed
+per physics step by one compiled kernel (:class:`BatchWind`). Each flight of a chunk is the
 very computation ``hil-sim`` does for its scenario alone (:func:`hil.offline.fly`): the same
 initial state, the same wind at every physics step (the step gust and the Dryden filter of
 :mod:`plant.wind` replicated bit for bit, interpolation included), the same truth noise
@@ -30,6 +33,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import shutil
 import sys
 import time
@@ -568,6 +572,7 @@ class ChunkResult:
     envelope: dict[str, np.ndarray]  # design -> (N, n_env, 3) roll, pitch, yaw (deg), 25 Hz
     wall_s: float
     vehicle_steps: int
+    cpu_s: float = 0.0  # CPU time of the process that flew it (all its threads)
 
 
 def judge(figures: dict[str, Any], criteria: dict[str, float]) -> tuple[float, bool, list[str]]:
@@ -633,6 +638,7 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
 
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     designs = list(docs)
     nd = len(designs)
     scen = [flight_scenario(c, r) for r in rows]
@@ -651,7 +657,7 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
     plants = [s.plant_params(params) for s in scen]
     bs = BatchSimulator(plants * nd, x0, dt=1.0 / PHYSICS_HZ)
     wind = BatchWind([s.make_wind() for s in scen], bs.dt)
-    noise = (TruthNoise([s.sensor_seed for s in scen] * nd, **scen[0].truth_noise)
+    noise = (TruthNoise([s.sensor_seed for s in scen], **scen[0].truth_noise)
              if scen[0].estimator == "truth_noise" else None)
     g = params["environment.gravity"]
     laws = [make_law(docs[d], DESIGNS[d][0], g) for d in designs]
@@ -660,9 +666,10 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
     u_safe = np.asarray(docs[designs[0]]["trim"]["u"], float)
     sub = PHYSICS_HZ // CONTROL_HZ
     n = int(round(c.duration * CONTROL_HZ))
-    att = np.empty((nv, n, 3))
-    pos = np.empty((nv, n, 3))
-    act = np.empty((nv, n, 4))
+    # records, time-major so that each control step writes one contiguous row
+    att = np.empty((n, nv, 3))
+    pos = np.empty((n, nv, 3))
+    act = np.empty((n, nv, 4))
     t_col = np.empty(n)
     n_rows = np.full(nv, n)
     alive = np.ones(nv, dtype=bool)
@@ -674,7 +681,7 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
         x = bs.x
         p_, v_, q_, w_ = x[:, 0:3], vel_ned_batch(x), x[:, 6:10], x[:, 10:13]
         if noise is not None:
-            p_, v_, q_, w_ = noise.apply(p_, v_, q_, w_)
+            p_, v_, q_, w_ = noise.apply(p_, v_, q_, w_, repeat=nd)
         for j, law in enumerate(laws):
             sl = slice(j * ns, (j + 1) * ns)
             u[sl] = law.update_batch(p_[sl], v_[sl], q_[sl], w_[sl], hold, yaw, mode)[0]
@@ -691,9 +698,9 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
         steps += sub
         x = bs.x
         e = quat_to_euler(x[:, 6:10])
-        att[:, k] = np.degrees(e)
-        pos[:, k] = x[:, 0:3]
-        act[:, k] = u
+        att[k] = np.degrees(e)
+        pos[k] = x[:, 0:3]
+        act[k] = u
         t_col[k] = steps * bs.dt  # as plant.sim.Simulator.t
         bad = ~np.isfinite(x).all(axis=1) | (np.abs(e[:, 0]) > 1.4) | (np.abs(e[:, 1]) > 1.4)
         new = bad & alive
@@ -715,19 +722,20 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
             m = int(n_rows[v])
             data = np.full((m, 24), np.nan)
             data[:, 0] = t_col[:m]
-            data[:, 1:4] = att[v, :m]
-            data[:, 7:10] = pos[v, :m]
-            data[:, 16:20] = act[v, :m]
+            data[:, 1:4] = att[:m, v]
+            data[:, 7:10] = pos[:m, v]
+            data[:, 16:20] = act[:m, v]
             rec = FlightRecord(data=data, controller=laws[j].name, scenario=s.name, summary={})
             fig = summarize(rec, s, hold, diverged=not alive[v])
             sev, ok, failed = judge(fig, c.criteria)
             out_rows[d].append({"design": d, **rows[i], **{f: fig[f] for f in FIGURE_COLUMNS},
                                 "severity": sev, "passed": ok, "failed": ";".join(failed)})
             me = min(n_env, m // ENVELOPE_DECIMATION)
-            env[i, :me] = att[v, ENVELOPE_DECIMATION - 1:me * ENVELOPE_DECIMATION:
-                              ENVELOPE_DECIMATION]
+            env[i, :me] = att[ENVELOPE_DECIMATION - 1:me * ENVELOPE_DECIMATION:
+                              ENVELOPE_DECIMATION, v]
         envelope[d] = env
-    return ChunkResult(out_rows, envelope, time.perf_counter() - t0, nv * n * sub)
+    return ChunkResult(out_rows, envelope, time.perf_counter() - t0, nv * n * sub,
+                       time.process_time() - cpu0)
 
 
 # ----------------------------------------------------------------------------------- campaign
@@ -740,9 +748,11 @@ class CampaignResult:
     rows: list[dict[str, Any]]
     envelope: dict[str, np.ndarray]  # design -> (flights, n_env, 3)
     envelope_t: np.ndarray
-    wall_s: float
+    wall_s: float  # flying the chunks (a Dask cluster's start excluded)
     executor: str
     vehicle_steps: int
+    setup_s: float = 0.0  # starting and connecting to the Dask cluster
+    cpu_s: float = 0.0  # CPU time of the chunks (summed over the processes that flew them)
 
     def table(self, design: str | None = None) -> list[dict[str, Any]]:
         return [r for r in self.rows if design is None or r["design"] == design]
@@ -753,7 +763,7 @@ def _chunks(rows: list, size: int) -> list[list]:
 
 
 def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None = None,
-                 progress: bool = True) -> CampaignResult:
+                 progress: bool = True, threads: int | None = 1) -> CampaignResult:
     """Fly every sample of ``c`` with every design.
 
     Parameters
@@ -765,6 +775,11 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
         processes, one thread each, on 127.0.0.1, no dashboard); or a scheduler address
         (``tcp://host:8786``) of an existing cluster whose workers have this package
     progress : show a tqdm bar (flights)
+    threads : numba threads of the plant in process (None: numba's default, every core). One
+        by default: the batch steps in one parallel region per control period, and on a
+        loaded machine a two-thread region stalls on whichever thread is descheduled (measured
+        here: 6x slower than one thread); ``dask="local"`` uses both cores, one process each.
+        On a local Dask cluster each worker uses one.
 
     Returns
     -------
@@ -782,12 +797,14 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
                    smoothing=0.1, bar_format="{l_bar}{bar}| {n:.0f}/{total} flights "
                    "[{elapsed}<{remaining}]")
     t0 = time.perf_counter()
+    setup = 0.0
     results: list[ChunkResult | None] = [None] * len(jobs)
     if dask is None:
-        executor = "in-process"
+        executor = "in-process" + (f" ({threads} numba threads)" if threads else "")
         tick = bar.update if bar is not None else None
         for j, ch in enumerate(jobs):
-            results[j] = run_chunk(c, params, designs_docs, ch, progress=tick)
+            results[j] = run_chunk(c, params, designs_docs, ch, progress=tick,
+                                   threads=threads)
     else:
         from dask.distributed import Client, LocalCluster, as_completed
 
@@ -797,14 +814,17 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
                                    host="127.0.0.1", dashboard_address=None)
             client = Client(cluster)
             executor = "dask local cluster (2 workers x 1 thread)"
-            threads = 1
+            executor_threads = 1
         else:
             client = Client(dask)
             executor = f"dask {dask}"
-            threads = None
+            executor_threads = threads
+        setup = time.perf_counter() - t0
+        t0 = time.perf_counter()
         try:
-            futs = {client.submit(run_chunk, c, params, designs_docs, ch, None, threads,
-                                  pure=False): j for j, ch in enumerate(jobs)}
+            futs = {client.submit(run_chunk, c, params, designs_docs, ch, None,
+                                  executor_threads, pure=False): j
+                    for j, ch in enumerate(jobs)}
             for fut in as_completed(futs):
                 j = futs[fut]
                 results[j] = fut.result()
@@ -823,7 +843,8 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
     n_env = next(iter(env.values())).shape[1]
     env_t = (np.arange(1, n_env + 1) * ENVELOPE_DECIMATION) / CONTROL_HZ
     return CampaignResult(c, all_rows, env, env_t, wall, executor,
-                          sum(res.vehicle_steps for res in results))
+                          sum(res.vehicle_steps for res in results), setup,
+                          sum(res.cpu_s for res in results))
 
 
 # ----------------------------------------------------------------------------------- outputs
@@ -860,8 +881,10 @@ def _jsonable(v: Any) -> Any:
 
 
 def worst_flights(rows: list[dict[str, Any]], k: int) -> list[dict[str, Any]]:
-    """The ``k`` most severe flights (diverged first, then by severity, then by index)."""
-    return sorted(rows, key=lambda r: (-r["severity"], r["flight"]))[:k]
+    """The ``k`` most severe flights: diverged first, then by severity, then by the largest
+    attitude, then by index."""
+    return sorted(rows, key=lambda r: (not r["diverged"], -r["severity"],
+                                       -(r["max_abs_attitude_deg"] or 0.0), r["flight"]))[:k]
 
 
 def plot_envelope(res: CampaignResult, path: Path) -> None:
@@ -968,10 +991,14 @@ def write_outputs(res: CampaignResult, out: Path, gains_files: dict[str, Path],
                      "box": {k: list(v) for k, v in c.box.items()}, "noise": c.noise,
                      "criteria": c.criteria},
         "designs": designs,
-        "speed": {"executor": res.executor, "wall_s": res.wall_s, "flights": n_flights,
+        "speed": {"executor": res.executor, "wall_s": res.wall_s,
+                  "cluster_start_s": res.setup_s, "flights": n_flights,
                   "flights_per_s": n_flights / res.wall_s,
                   "sim_s_per_wall_s": n_flights * c.duration / res.wall_s,
-                  "vehicle_steps_per_s": res.vehicle_steps / res.wall_s},
+                  "vehicle_steps_per_s": res.vehicle_steps / res.wall_s,
+                  "cpu_s": res.cpu_s,
+                  "vehicle_steps_per_cpu_s": res.vehicle_steps / max(res.cpu_s, 1e-9),
+                  "load_average_1min": os.getloadavg()[0]},
         "files": {"table": "flights.csv", "envelope": ["envelope.png", "envelope.npz"],
                   "worst": "worst/*.toml (worst.toml: the first design's worst flight)"},
     }
@@ -1039,6 +1066,9 @@ def campaign_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dask", nargs="?", const="local", default=None, metavar="ADDRESS",
                     help="run on a Dask cluster: a local one (127.0.0.1, 2 workers) when no "
                          "ADDRESS is given, else the scheduler at ADDRESS")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="numba threads for the plant in process (default 1; --dask uses "
+                         "every core with one process each)")
     ap.add_argument("--no-plots", action="store_true", help="skip envelope.png")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
@@ -1068,15 +1098,18 @@ def campaign_main(argv: list[str] | None = None) -> int:
     except GainsError as exc:
         print(f"hil-sim campaign: {exc}", file=sys.stderr)
         return 2
-    res = run_campaign(c, params, docs, dask=a.dask,
+    res = run_campaign(c, params, docs, dask=a.dask, threads=a.threads,
                        progress=not a.no_progress and sys.stderr.isatty())
     s = write_outputs(res, out, files, a.params, plots=not a.no_plots)
     sp = s["speed"]
     print(f"campaign {c.name}: {sp['flights']} flights of {c.duration:g} s "
           f"({c.flights} samples x {len(c.designs)} designs) in {sp['wall_s']:.1f} s on "
-          f"{res.executor}: {sp['flights_per_s']:.2f} flights/s, "
+          f"{res.executor}" + (f" (+{res.setup_s:.1f} s cluster start)" if res.setup_s else "")
+          + f": {sp['flights_per_s']:.2f} flights/s, "
           f"{sp['sim_s_per_wall_s']:.0f} simulated s per wall s, "
-          f"{sp['vehicle_steps_per_s'] / 1e6:.2f} M vehicle-steps/s")
+          f"{sp['vehicle_steps_per_s'] / 1e6:.2f} M vehicle-steps/s "
+          f"({sp['vehicle_steps_per_cpu_s'] / 1e6:.2f} M per CPU-s; load average "
+          f"{sp['load_average_1min']:.1f})")
     for d, ds in s["designs"].items():
         w = ds["worst"][0] if ds["worst"] else None
         print(f"  {d:>15}: pass {ds['passed']}/{ds['flights']} ({100 * ds['pass_rate']:.1f} %), "

@@ -110,7 +110,15 @@ def largest_gust(scenario, params, doc, kind: str, hi: float = 12.0, tol: float 
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="hil-sim", description=__doc__.splitlines()[0])
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["campaign"]:
+        from hil.campaign import campaign_main
+
+        return campaign_main(argv[1:])
+    ap = argparse.ArgumentParser(
+        prog="hil-sim", description=__doc__.splitlines()[0],
+        epilog="hil-sim campaign [CAMPAIGN] ...: a Monte Carlo campaign over an uncertainty box "
+               "(hil-sim campaign --help).")
     ap.add_argument("--scenario", default="paper", help="scenario name or TOML file")
     ap.add_argument("--out", default=None, help="output folder (default runs/sim-<time>)")
     ap.add_argument("--params", help="vehicle parameter file (default: the paper's)")
@@ -200,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     try_record_run("hil-sim", out, params_file=params.source_file,
                    scenario_file=scenario.source_file, gains_file=gains_path,
                    controller=",".join(kinds), figures=summary,
-                   command=["hil-sim", *(sys.argv[1:] if argv is None else argv)],
+                   command=["hil-sim", *argv],
                    catalogue=a.catalogue)
     title = f"{scenario.name}: {scenario.description}"
     plot_attitude(records, out / "attitude.png", scenario.gust_time, title)

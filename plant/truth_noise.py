@@ -13,8 +13,8 @@ with n ~ N(0, 1) independent per component and sample. Each flight draws from it
 Generator seeded by its seed, in fixed blocks of :data:`NOISE_BLOCK` rows of 12, so the values
 depend only on the seed and the sample index: one vehicle alone (``hil-sim`` with
 ``estimator = "truth_noise"``) and the same vehicle in a batch of N get bit-identical errors.
-Only elementwise IEEE arithmetic (+, -, *, /, sqrt) is used, so the batch size cannot change
-the rounding.
+One compiled loop applies them per vehicle with IEEE arithmetic only (+, -, *, /, sqrt), so
+the batch size cannot change the rounding.
 """
 
 from __future__ import annotations
@@ -23,11 +23,35 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 
 NOISE_BLOCK = 1024  # rows of 12 normals drawn per refill (fixed: keeps draws call-invariant)
 N_COLS = 12  # position 3, velocity 3, attitude 3, rates 3
 
 __all__ = ["NOISE_BLOCK", "TruthNoise"]
+
+
+@njit(cache=True, error_model="numpy")
+def _apply(pos, vel, quat, rates, nz, s_pos, s_vel, h_att, s_rate, p, v, q, w):
+    for i in range(pos.shape[0]):
+        for a in range(3):
+            p[i, a] = pos[i, a] + s_pos * nz[i, a]
+            v[i, a] = vel[i, a] + s_vel * nz[i, 3 + a]
+            w[i, a] = rates[i, a] + s_rate * nz[i, 9 + a]
+        hx = h_att * nz[i, 6]
+        hy = h_att * nz[i, 7]
+        hz = h_att * nz[i, 8]
+        qw, qx, qy, qz = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        # q * (1, h): a small rotation in body axes, then renormalised
+        a_ = qw - qx * hx - qy * hy - qz * hz
+        b_ = qw * hx + qx + qy * hz - qz * hy
+        c_ = qw * hy - qx * hz + qy + qz * hx
+        d_ = qw * hz + qx * hy - qy * hx + qz
+        norm = np.sqrt(a_ * a_ + b_ * b_ + c_ * c_ + d_ * d_)
+        q[i, 0] = a_ / norm
+        q[i, 1] = b_ / norm
+        q[i, 2] = c_ / norm
+        q[i, 3] = d_ / norm
 
 
 class TruthNoise:
@@ -79,23 +103,19 @@ class TruthNoise:
         self._i += 1
         return row
 
-    def apply(self, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray,
-              rates: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The next sample: noisy copies of ``pos`` (N, 3) m, ``vel`` (N, 3) m/s NED,
-        ``quat`` (N, 4) body to NED (w first) and ``rates`` (N, 3) rad/s."""
+    def apply(self, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray, rates: np.ndarray,
+              repeat: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The next sample: noisy copies of ``pos`` (M, 3) m, ``vel`` (M, 3) m/s NED,
+        ``quat`` (M, 4) body to NED (w first) and ``rates`` (M, 3) rad/s, with M = ``repeat``
+        x N: the N vehicles' errors repeated (the same flights flown by several controllers
+        see the same errors)."""
         nz = self._next()
-        p = pos + self.pos_m * nz[:, 0:3]
-        v = vel + self.vel_mps * nz[:, 3:6]
-        w = rates + self.rate_rad * nz[:, 9:12]
-        hx = self.half_att_rad * nz[:, 6]
-        hy = self.half_att_rad * nz[:, 7]
-        hz = self.half_att_rad * nz[:, 8]
-        qw, qx, qy, qz = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
-        # q * (1, h): a small rotation in body axes, then renormalised
-        a = qw - qx * hx - qy * hy - qz * hz
-        b = qw * hx + qx + qy * hz - qz * hy
-        c = qw * hy - qx * hz + qy + qz * hx
-        d = qw * hz + qx * hy - qy * hx + qz
-        norm = np.sqrt(a * a + b * b + c * c + d * d)
-        q = np.stack([a / norm, b / norm, c / norm, d / norm], axis=1)
+        if repeat != 1:
+            nz = np.tile(nz, (repeat, 1))
+        n = pos.shape[0]
+        if nz.shape[0] != n:
+            raise ValueError(f"{n} vehicles given, the noise has {nz.shape[0]}")
+        p, v, w, q = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4))
+        _apply(pos, vel, quat, rates, nz, self.pos_m, self.vel_mps, self.half_att_rad,
+               self.rate_rad, p, v, q, w)
         return p, v, q, w
