@@ -59,6 +59,7 @@ def _run(tmp: Path, gains: Path, duration: float, realtime: bool) -> dict:
         "sim_time_s": st["sim_time_s"],
         "wall_time_s": wall,
         "real_time_factor": st["real_time_factor"],
+        "lockstep_real_time_factor": st["lockstep_real_time_factor"],
         "jitter_us": st["jitter_us"],
         "sensor_to_actuator_latency_us": st["sensor_to_actuator_latency_us"],
         "plant_messages_per_s": {"sent": link["tx_frames"] / wall,
@@ -86,8 +87,9 @@ def main() -> None:
         return
     m, ls, rt = r["machine"], r["lockstep"], r["realtime"]
     print(f"HIL benchmark on {m['cpu']} ({m['cores']} cores)")
-    print(f"  lockstep: {ls['sim_time_s']:.1f} s simulated in {ls['wall_time_s']:.1f} s = "
-          f"x{ls['real_time_factor']:.2f} real time (target >= 20)")
+    print(f"  lockstep: x{ls['lockstep_real_time_factor']:.2f} real time while in lockstep "
+          f"(target >= 20); the whole run {ls['sim_time_s']:.1f} s simulated in "
+          f"{ls['wall_time_s']:.1f} s, take-off at real time before the first reply")
     lat = ls["sensor_to_actuator_latency_us"]
     print(f"  sensor-to-actuator latency (lockstep, wall): p50 {lat['p50']:.0f} us, "
           f"p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us")

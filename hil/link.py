@@ -233,6 +233,7 @@ class Link:
         self._udp_dest: tuple[str, int] | None = None  # udpout: where frames go
         self._udp_peers: dict[tuple[str, int], float] = {}  # udpin: who spoke, when
         self._tx = bytearray()
+        self._corked = False  # stream links: hold frames until flush() (one write per batch)
         self._last_rx = -math.inf
         self._next_connect = 0.0
         self._alive_logged = False
@@ -423,7 +424,8 @@ class Link:
                     self._counts["tx_dropped"] += 1
                     return
                 self._tx += buf
-                self._flush_tx()
+                if not self._corked:
+                    self._flush_tx()
             elif self._kind == "udpout":
                 self._conn.port.sendto(buf, self._udp_dest)
             elif self._kind == "udpin":
@@ -459,6 +461,16 @@ class Link:
         if self._kind == "tcp" and self._conn is not None:
             return self._conn.port
         return None
+
+    def cork(self) -> None:
+        """Hold the frames sent on a stream link (TCP, serial-like) until :meth:`flush`, so a
+        batch of messages (one sensor period) leaves in one write."""
+        self._corked = True
+
+    def flush(self) -> None:
+        """Send what :meth:`cork` held, and stop holding."""
+        self._corked = False
+        self._flush_tx()
 
     def _flush_tx(self) -> None:
         sock = self._stream_socket()

@@ -64,6 +64,8 @@ class PlantStats:
     failsafe_events: list = field(default_factory=list)
     jitter_us: list = field(default_factory=list)
     latency_us: list = field(default_factory=list)
+    lockstep_steps: int = 0
+    lockstep_wall_s: float = 0.0
 
     def summary(self, link: Link) -> dict:
         j = np.asarray(self.jitter_us) if self.jitter_us else np.zeros(1)
@@ -74,6 +76,10 @@ class PlantStats:
             "wall_time_s": self.wall_time_s,
             "real_time_factor": self.sim_time_s / self.wall_time_s if self.wall_time_s else 0,
             "lockstep_replies": self.lockstep_replies,
+            # speed while in lockstep with a flight controller (the pacing before its first
+            # reply, and while it is away, is real time by design)
+            "lockstep_real_time_factor": (self.lockstep_steps / SENSOR_HZ / self.lockstep_wall_s
+                                          if self.lockstep_wall_s else 0.0),
             "commands_applied": self.commands_applied,
             "jitter_us": {"p50": float(np.percentile(j, 50)), "p99": float(np.percentile(j, 99)),
                           "max": float(np.max(j))},
@@ -137,6 +143,7 @@ class PlantServer:
         vel_ned = dcm(x[6:10]) @ x[3:6]
         sf = sim.specific_force()
         imu = self.sensors.imu(t, x[6:10], x[10:13], sf, x[0:3], vel_ned)
+        self.link.cork()  # one write for the whole sensor period
         if self.stats.steps % TRUTH_EVERY == 0 and self.truth:
             tr = self.sensors.truth(t, x[6:10], x[10:13], x[0:3], vel_ned, sf, sim.wind_ned)
             self.link.send(truth_to_hil_state(tr))
@@ -144,6 +151,7 @@ class PlantServer:
         if fix is not None:
             self.link.send(gps_to_hil_gps(fix))
         self.link.send(imu_to_hil_sensor(imu))
+        self.link.flush()
         self._sent_wall = time.perf_counter()
         self._sent_usec = int(round(t * 1e6))
 
@@ -224,6 +232,7 @@ class PlantServer:
                     self._event("lockstep paused", "flight controller disconnected")
                 self.advance()
             else:
+                t_cycle = time.perf_counter()
                 self.send_sensors()
                 waited = time.perf_counter()
                 while not self._stop:
@@ -239,6 +248,8 @@ class PlantServer:
                         waited = time.perf_counter()
                 if self._got_lockstep:
                     self.advance()
+                    self.stats.lockstep_steps += 1
+                    self.stats.lockstep_wall_s += time.perf_counter() - t_cycle
                 else:
                     next_t = time.perf_counter()
         self.stats.wall_time_s = time.perf_counter() - t_wall0
