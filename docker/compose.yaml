@@ -24,7 +24,7 @@ services:
   # Simulation computer: PX4 simulator API server (TCP 4560), paced to the wall clock.
   plant:
     <<: *saucer
-    command: ["hil-plant", "--realtime", "--link", "tcpin:0.0.0.0:4560"]
+    command: ["hil-plant", "--realtime", "--link", "tcpin:0.0.0.0:4560", "--bind", "0.0.0.0"]
     ports:
       # a PX4 SITL on the host (make px4_sitl none_iris) can connect to 127.0.0.1:4560
       - "127.0.0.1:4560:4560/tcp"
@@ -47,7 +47,8 @@ services:
   # /runs/flight.rrd (no display in a container: no viewer is spawned).
   gcs:
     <<: *saucer
-    command: ["hil-gcs", "monitor", "--connect", "udpin:0.0.0.0:14550", "--out", "/runs"]
+    command: ["hil-gcs", "monitor", "--connect", "udpin:0.0.0.0:14550", "--out", "/runs",
+              "--bind", "0.0.0.0"]
     volumes:
       - runs:/runs
     ports:

@@ -41,6 +41,7 @@ APPLICATION_ID = "saucer_hil"
 TRAIL_POINTS = 600
 TRAIL_EVERY = 5  # log the trail strip every this many position updates
 LINK_PERIOD_S = 0.5  # link-health scalars are logged at most this often
+FC_TIME_MAX_S = 1e9  # flight-controller times beyond this (s) are not plotted against
 POSE_PERIOD_S = 0.04  # the 3-D pose at most at 25 Hz (log time): the viewer needs no more
 EARTH_RADIUS_M = 6_378_137.0
 
@@ -346,11 +347,13 @@ class TelemetryMapper:
         boot_ms = getattr(msg, "time_boot_ms", None)
         usec = getattr(msg, "time_usec", None)
         fc = boot_ms / 1000.0 if boot_ms is not None else (usec / 1e6 if usec else None)
+        if fc is not None and not 0.0 <= fc < FC_TIME_MAX_S:
+            fc = None  # a timestamp Rerun cannot hold (it raised OverflowError): log time only
         self._set_time(t_s, fc)
         self._now = t_s
         try:
             self._log_kind(kind, msg, t_s)
-        except (AttributeError, TypeError, ValueError, IndexError):
+        except (AttributeError, TypeError, ValueError, IndexError, OverflowError):
             self.count_corrupt()  # a field we could not use: never stop the station
         self.tick(t_s)
 

@@ -82,6 +82,8 @@ DEFAULT_ESTIMATOR = "controller.estimator:make_estimator"
 SIM_RESTART_S = 0.5  # sim time going back more than this (or at all after a reconnection): restart
 TRUTH_MAX_AGE_S = 0.1  # truth older than this (sim time) makes the truth estimator unhealthy
 SIM_LOSS_S = 0.08  # HIL_SENSOR silence (wall clock) that means the simulator is lost
+MAX_RANGE_M = (100_000.0, 10_000.0)  # a fix or truth farther from the origin (horizontal,
+# vertical, m) is refused: it would be a teleport, and a home there would be out of range
 SIM_HEARTBEAT_S = 1.0
 
 
@@ -313,7 +315,7 @@ class FlightController:
                                                           "velocity_mps")}}
         self.counts = {
             "sensor_steps": 0, "gps": 0, "truth": 0, "no_estimate_steps": 0, "sim_restarts": 0,
-            "sim_losses": 0,
+            "sim_losses": 0, "implausible_position": 0,
         }  # fmt: skip
         self._last_sensor_wall: float | None = None
         self._sim_lost_at: float | None = None
@@ -395,7 +397,20 @@ class FlightController:
             self.autopilot.set_origin(Home(gps.lat_deg, gps.lon_deg, gps.alt_m))
         if self.autopilot.origin is not None:
             pos = geodetic_to_ned(self.autopilot.origin, gps.lat_deg, gps.lon_deg, gps.alt_m)
+            if self._implausible(pos):
+                return
             self.estimator.update_gps(gps, pos)
+
+    def _implausible(self, pos_ned: np.ndarray) -> bool:
+        far = (math.hypot(float(pos_ned[0]), float(pos_ned[1])) > MAX_RANGE_M[0]
+               or abs(float(pos_ned[2])) > MAX_RANGE_M[1])  # fmt: skip
+        if far:
+            self.counts["implausible_position"] += 1
+            if self.counts["implausible_position"] in (1, 10, 100, 1000):
+                log.warning("position %.0f km from the origin refused (%d times)",
+                            float(np.linalg.norm(pos_ned)) / 1000.0,
+                            self.counts["implausible_position"])  # fmt: skip
+        return far
 
     def _truth(self, m: Any) -> None:
         if not self.truth_mode:
@@ -404,7 +419,10 @@ class FlightController:
         self.counts["truth"] += 1
         if self.autopilot.origin is None:
             self.autopilot.set_origin(Home(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3))
-        self.estimator.update_truth(hil_state_to_truth(m, self.autopilot.origin))
+        truth = hil_state_to_truth(m, self.autopilot.origin)
+        if self._implausible(truth.pos_ned):
+            return
+        self.estimator.update_truth(truth)
 
     def control_step(self, m: Any, now: float) -> ActuatorCommand:
         """One lockstep step for one HIL_SENSOR; returns the command sent."""

@@ -19,12 +19,12 @@ Two pacings:
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import signal
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,8 +62,10 @@ class PlantStats:
     lockstep_replies: int = 0
     commands_applied: int = 0
     failsafe_events: list = field(default_factory=list)
-    jitter_us: list = field(default_factory=list)
-    latency_us: list = field(default_factory=list)
+    # per-step figures of the last ten minutes (bounded: a long soak must not grow); the
+    # percentiles and maxima reported are over that window
+    jitter_us: deque = field(default_factory=lambda: deque(maxlen=SENSOR_HZ * 600))
+    latency_us: deque = field(default_factory=lambda: deque(maxlen=SENSOR_HZ * 600))
     lockstep_steps: int = 0
     lockstep_wall_s: float = 0.0
 
@@ -82,7 +84,7 @@ class PlantStats:
                                           if self.lockstep_wall_s else 0.0),
             "commands_applied": self.commands_applied,
             "jitter_us": {"p50": float(np.percentile(j, 50)), "p99": float(np.percentile(j, 99)),
-                          "max": float(np.max(j))},
+                          "max": float(np.max(j)), "window_steps": int(j.size)},
             "sensor_to_actuator_latency_us": {
                 "p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
                 "max": float(np.max(lat))},
@@ -323,7 +325,9 @@ def main(argv: list[str] | None = None) -> int:
         line += f", jitter p50 {j['p50']:.0f} us p99 {j['p99']:.0f} us max {j['max']:.0f} us"
     print(line, file=sys.stderr)
     if a.stats:
-        Path(a.stats).write_text(json.dumps(stats, indent=2))
+        from controller.design import write_json_atomic
+
+        write_json_atomic(a.stats, stats)
     return 0
 
 
