@@ -23,7 +23,12 @@ def test_demo_leaves_a_complete_run_folder(tmp_path, paper_gains):
                            str(out / "flight.tlog")], capture_output=True, text=True,
                           timeout=120)
     assert dump.returncode == 0
-    assert dump.stdout.count("ATTITUDE") > 1000
+    from ground_station.tlog import read_messages
+
+    ours = sum(1 for _, m in read_messages(out / "flight.tlog") if m.get_type() == "ATTITUDE")
+    # mavlogdump reads every ATTITUDE record the station logged (the stream is paced in wall
+    # time, so how many there are depends on the machine's speed in lockstep)
+    assert ours > 200 and dump.stdout.count("ATTITUDE {") == ours
     # rerun accepts the recording
     ver = subprocess.run([str(BIN / "rerun"), "rrd", "verify", str(out / "flight.rrd")],
                          capture_output=True, text=True, timeout=120,
