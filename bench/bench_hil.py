@@ -23,16 +23,15 @@ from tests.hil_helpers import GroundClient, free_port, process  # noqa: E402
 
 
 def _gains(tmp: Path) -> Path:
-    from controller.design import design_attitude, gains_document, write_json_atomic
-    from plant.params import load_params
+    """The gains file hil-fc will fly: $SAUCER_GAINS or ./saucer_gains.json, else designed once
+    into ``tmp`` by the same path hil-fc's default law takes (controller.law.make_law)."""
+    from controller.law import make_law
 
     g = Path(os.environ.get("SAUCER_GAINS", "saucer_gains.json"))
-    if g.exists():
-        return g.resolve()
-    p = load_params()
-    path = tmp / "gains.json"
-    write_json_atomic(path, gains_document(design_attitude(p), p))
-    return path
+    if not g.exists():
+        g = tmp / "gains.json"
+        make_law(str(g))  # designs and writes it
+    return g.resolve()
 
 
 def _run(tmp: Path, gains: Path, duration: float, realtime: bool) -> dict:
