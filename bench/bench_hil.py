@@ -34,19 +34,24 @@ def _gains(tmp: Path) -> Path:
     return g.resolve()
 
 
-def _run(tmp: Path, gains: Path, duration: float, realtime: bool) -> dict:
+def _run(tmp: Path, gains: Path, duration: float, realtime: bool,
+         rt_priority: int | None = None, estimator: bool = False) -> dict:
     port = free_port()
     gport = free_port(kind=2)
     stats = tmp / f"stats_{'rt' if realtime else 'ls'}.json"
     env = {"SAUCER_GAINS": str(gains)}
     args = ["hil-plant", "--link", f"tcpin:127.0.0.1:{port}", "--scenario", "paper",
             "--duration", str(duration), "--stats", str(stats)]
+    fc = ["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}"]
+    if not estimator:
+        fc.append("--truth")
     if realtime:
         args.append("--realtime")
+    if rt_priority is not None:
+        args += ["--rt-priority", str(rt_priority)]
+        fc += ["--rt-priority", str(rt_priority - 1)]
     client = GroundClient(gport)
-    with process(args, env, tmp / "plant.log") as plant, \
-         process(["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--gcs",
-                  f"udpout:127.0.0.1:{gport}", "--truth"], env, tmp / "fc.log"):
+    with process(args, env, tmp / "plant.log") as plant, process(fc, env, tmp / "fc.log"):
         client.arm_and_takeoff(3.0)
         t0 = time.time()
         while plant.poll() is None and time.time() - t0 < duration * 3 + 120:
@@ -71,8 +76,24 @@ def run(small: bool = False) -> dict:
         tmp = Path(d)
         gains = _gains(tmp)
         lock = _run(tmp, gains, 10.0 if small else 60.0, realtime=False)
+        lock_est = _run(tmp, gains, 10.0 if small else 60.0, realtime=False, estimator=True)
         rt = _run(tmp, gains, 5.0 if small else 60.0, realtime=True)
-    return {"machine": machine(), "lockstep": lock, "realtime": rt}
+        # as PX4 runs on Linux: SCHED_FIFO (needs root or CAP_SYS_NICE; else says so, figures
+        # then equal the normal run's)
+        rt_fifo = _run(tmp, gains, 5.0 if small else 60.0, realtime=True, rt_priority=RT_PRIORITY)
+    return {"machine": machine(), "lockstep": lock, "lockstep_estimator": lock_est,
+            "realtime": rt, "realtime_fifo": rt_fifo, "fifo_permitted": _fifo_permitted()}
+
+
+RT_PRIORITY = 20
+
+
+def _fifo_permitted() -> bool:
+    try:
+        return os.sched_get_priority_max(os.SCHED_FIFO) > 0 and (
+            os.geteuid() == 0 or bool(os.sched_getscheduler(0) == os.SCHED_FIFO))
+    except (AttributeError, OSError):
+        return False
 
 
 def main() -> None:
@@ -89,12 +110,18 @@ def main() -> None:
     print(f"  lockstep: x{ls['lockstep_real_time_factor']:.2f} real time while in lockstep "
           f"(target >= 20); the whole run {ls['sim_time_s']:.1f} s simulated in "
           f"{ls['wall_time_s']:.1f} s, take-off at real time before the first reply")
+    print(f"  lockstep with hil-fc's estimator (no --truth): "
+          f"x{r['lockstep_estimator']['lockstep_real_time_factor']:.2f} real time")
     lat = ls["sensor_to_actuator_latency_us"]
     print(f"  sensor-to-actuator latency (lockstep, wall): p50 {lat['p50']:.0f} us, "
           f"p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us")
-    j = rt["jitter_us"]
-    print(f"  realtime: factor {rt['real_time_factor']:.4f}, step jitter p50 {j['p50']:.0f} us, "
-          f"p99 {j['p99']:.0f} us (target <= 1000), max {j['max']:.0f} us")
+    for label, run_ in (("normal scheduling", rt),
+                        (f"--rt-priority {RT_PRIORITY} (SCHED_FIFO"
+                         + ("" if r["fifo_permitted"] else ", NOT permitted here") + ")",
+                         r["realtime_fifo"])):
+        j = run_["jitter_us"]
+        print(f"  realtime, {label}: factor {run_['real_time_factor']:.4f}, step jitter p50 "
+              f"{j['p50']:.0f} us, p99 {j['p99']:.0f} us (target <= 1000), max {j['max']:.0f} us")
     mps = ls["plant_messages_per_s"]
     print(f"  MAVLink through hil-plant (lockstep): {mps['sent']:.0f} msg/s out, "
           f"{mps['received']:.0f} msg/s in")

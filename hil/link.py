@@ -40,6 +40,7 @@ from typing import Any
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
+from hil.codec import Codec, codec_for, decode_frames  # noqa: E402
 from hil.wire import mavlink2, validate  # noqa: E402
 
 __all__ = ["Link", "LinkError", "listen_url", "read_signing_key"]
@@ -52,6 +53,7 @@ _READ_SIZE = 65536
 _TX_BUFFER_MAX = 256 * 1024  # bytes queued on a stream socket before new frames are dropped
 _UDP_PEER_TIMEOUT_S = 30.0
 _CONNECT_TIMEOUT_S = 2.0
+_ACCEPT_INTERVAL_S = 0.1  # tcpin with a client: how often to look for a replacing client
 
 COUNTER_NAMES = (
     "rx_bytes",
@@ -197,6 +199,10 @@ class Link:
         If the string names a file or log, or a server socket cannot be bound.
     """
 
+    #: decode whole, valid, unsigned MAVLink 2 frames with :mod:`hil.codec` (False: pymavlink's
+    #: parser for every byte; the two give the same messages and counters, tests/test_codec.py)
+    fast_decode = True
+
     def __init__(
         self,
         url: str,
@@ -236,6 +242,7 @@ class Link:
         self._corked = False  # stream links: hold frames until flush() (one write per batch)
         self._last_rx = -math.inf
         self._next_connect = 0.0
+        self._next_accept = 0.0
         self._alive_logged = False
         self._pos = 0  # stream offset of the next parser item, for bad-region accounting
         self._region: tuple[int, str] | None = None  # (end offset, kind) of a bad region
@@ -405,12 +412,34 @@ class Link:
 
     def send(self, msg: Any) -> bool:
         """Encode and send one message; False if it could not be queued (counted)."""
+        codec = None if self.signing else codec_for(msg.get_msgId())
+        if codec is not None:
+            return self.send_fields(codec, codec.fields_of(msg))
         try:
             self.mav.send(msg)
         except Exception as exc:  # noqa: BLE001 - a bad field must not take the process down
             self._counts["tx_dropped"] += 1
             log.error("%s: cannot send %s: %s", self.name, msg.get_type(), exc)
             return False
+        return True
+
+    def send_fields(self, codec: Codec, fields: tuple | list) -> bool:
+        """Send one message given as its codec and fields (the order of pymavlink's
+        constructor), without building a message object: the hot path of the simulator link.
+        The same frame as ``send(codec.cls(*fields))``; False if it could not be queued."""
+        if self.signing:
+            return self.send(codec.cls(*fields))
+        mav = self.mav
+        try:
+            frame = codec.encode(fields, mav.seq, mav.srcSystem, mav.srcComponent)
+        except Exception as exc:  # noqa: BLE001 - a bad field must not take the process down
+            self._counts["tx_dropped"] += 1
+            log.error("%s: cannot send %s: %s", self.name, codec.name, exc)
+            return False
+        self.write(frame)
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(frame)
         return True
 
     def write(self, buf: bytes | bytearray) -> None:
@@ -485,20 +514,28 @@ class Link:
 
     # ------------------------------------------------------------------ receiving
 
-    def poll(self, timeout: float = 0.0) -> list[Any]:
+    def poll(self, timeout: float = 0.0, spin_s: float = 0.0) -> list[Any]:
         """Validated messages that arrived, waiting at most ``timeout`` s for the first one.
+
+        ``spin_s``: busy-poll that long before blocking in ``select`` (a lockstep peer's
+        answer is due within a few hundred microseconds; waking from ``select`` adds tens).
 
         Never raises on network input: bad frames are counted and dropped. Handles
         reconnection (``tcp:``, serial) and new clients (``tcpin:``) on the way.
         """
-        deadline = time.monotonic() + max(0.0, timeout)
+        now = time.monotonic()
+        deadline = now + max(0.0, timeout)
+        spin_end = now + spin_s
         out: list[Any] = []
         while True:
             self._maintain()
             self._read_available(out)
-            remaining = deadline - time.monotonic()
+            now = time.monotonic()
+            remaining = deadline - now
             if out or remaining <= 0:
                 return out
+            if now < spin_end:
+                continue
             fds = self._wait_fds()
             if not fds:
                 time.sleep(min(remaining, 0.05))
@@ -526,7 +563,9 @@ class Link:
             if now >= self._next_connect:
                 self._open()
             return
-        if self._kind == "tcpin":
+        if self._kind == "tcpin" and (self._client is None or now >= self._next_accept):
+            # with a client, look for a replacing one ten times a second, not every poll
+            self._next_accept = now + _ACCEPT_INTERVAL_S
             self._accept()
         if self._tx:
             self._flush_tx()
@@ -623,6 +662,18 @@ class Link:
         log.debug("%s: dropped (%s) %s", self.name, kind, reason)
 
     def _feed(self, data: bytes, out: list[Any]) -> None:
+        if self.fast_decode and not self.signing and self._region is None and (
+            self.mav.buf_len() == 0
+        ):
+            # Fast path: whole, valid, unsigned MAVLink 2 frames of known messages, decoded by
+            # hil.codec; from the first byte it does not take, pymavlink's parser (below).
+            msgs, taken = decode_frames(data)
+            for m in msgs:
+                self._pos += len(m._msgbuf)
+                self._admit(m, m.get_type(), out)
+            if taken == len(data):
+                return
+            data = data[taken:]
         items = self.mav.parse_buffer(data)
         while items:
             items = self._classify(items, out)
@@ -650,31 +701,35 @@ class Link:
                 continue
             self._close_region(start)
             self._pos += length
-            sysid = m.get_srcSystem()
-            if self.accept_sysid is not None and not self.accept_sysid(sysid):
-                self._drop("wrong_sysid", f"{kind} from system {sysid}")
-                continue
-            if self.signing and not m.get_signed():
-                signed = bool(m._header.incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED)
-                why = "bad signature" if signed else "unsigned"
-                self._drop(why.replace(" ", "_"), f"{kind} from system {sysid}: {why}")
-                if self.on_invalid is not None:
-                    self.on_invalid(m, why)
-                continue
-            if self.validator is not None:
-                try:
-                    reason = self.validator(m)
-                except Exception as exc:  # noqa: BLE001 - a validator bug must not crash us
-                    reason = f"validator failed: {exc}"
-                if reason is not None:
-                    self._drop("invalid", f"{kind}: {reason}")
-                    if self.on_invalid is not None:
-                        self.on_invalid(m, reason)
-                    continue
-            self._counts["rx_frames"] += 1
-            self._last_rx = time.monotonic()
-            out.append(m)
+            self._admit(m, kind, out)
         return None
+
+    def _admit(self, m: Any, kind: str, out: list[Any]) -> None:
+        """The checks of a well-framed message: system id, signature, fields; then ``out``."""
+        sysid = m.get_srcSystem()
+        if self.accept_sysid is not None and not self.accept_sysid(sysid):
+            self._drop("wrong_sysid", f"{kind} from system {sysid}")
+            return
+        if self.signing and not m.get_signed():
+            signed = bool(m._header.incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED)
+            why = "bad signature" if signed else "unsigned"
+            self._drop(why.replace(" ", "_"), f"{kind} from system {sysid}: {why}")
+            if self.on_invalid is not None:
+                self.on_invalid(m, why)
+            return
+        if self.validator is not None:
+            try:
+                reason = self.validator(m)
+            except Exception as exc:  # noqa: BLE001 - a validator bug must not crash us
+                reason = f"validator failed: {exc}"
+            if reason is not None:
+                self._drop("invalid", f"{kind}: {reason}")
+                if self.on_invalid is not None:
+                    self.on_invalid(m, reason)
+                return
+        self._counts["rx_frames"] += 1
+        self._last_rx = time.monotonic()
+        out.append(m)
 
     def _next_byte_is_boundary(self, items: list[Any], k: int) -> bool:
         if k + 1 < len(items):

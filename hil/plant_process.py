@@ -31,16 +31,19 @@ from pathlib import Path
 import numpy as np
 
 from hil.link import Link, LinkError, listen_url
+from hil.realtime import apply_priority, settle
 from hil.wire import (
+    HIL_GPS,
+    HIL_SENSOR,
+    HIL_STATE_QUATERNION,
     ActuatorCommand,
-    gps_to_hil_gps,
     hil_actuator_controls_to_command,
-    imu_to_hil_sensor,
+    hil_gps_fields,
+    hil_sensor_fields,
+    hil_state_fields,
     is_lockstep,
     mavlink2,
-    truth_to_hil_state,
 )
-from plant.frames import dcm
 from plant.params import load_params
 from plant.scenario import load_scenario
 
@@ -50,6 +53,9 @@ SENSOR_HZ = 250
 PHYSICS_HZ = 1000
 TRUTH_EVERY = 1  # HIL_STATE_QUATERNION with every HIL_SENSOR (250 Hz)
 DEFAULT_LINK = "tcpin:127.0.0.1:4560"
+SPIN_S = 0.0003  # realtime: busy-wait this long before each period (7 % of a core at 250 Hz)
+LOCKSTEP_SPIN_S = 0.002  # lockstep: busy-poll this long for the reply before blocking (a VM
+# wakes a process from select 50-100 us late; lockstep has nothing else to do meanwhile)
 
 
 @dataclass
@@ -86,8 +92,9 @@ class PlantStats:
             "jitter_us": {"p50": float(np.percentile(j, 50)), "p99": float(np.percentile(j, 99)),
                           "max": float(np.max(j)), "window_steps": int(j.size)},
             "sensor_to_actuator_latency_us": {
-                "p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
-                "max": float(np.max(lat))},
+                "p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
+                "p99": float(np.percentile(lat, 99)), "max": float(np.max(lat)),
+                "mean": float(np.mean(lat))},
             "failsafe_events": self.failsafe_events,
             "link": link.counters(),
         }
@@ -113,10 +120,6 @@ class PlantServer:
         x0 = resting_state(params, yaw=math.radians(scenario.yaw_deg)) if start_on_ground \
             else __import__("hil.offline", fromlist=["x"]).initial_state(scenario, params)
         self.sim = Simulator(self.params, x0, wind=scenario.make_wind(), dt=1.0 / PHYSICS_HZ)
-        # compile the physics now, not while a flight controller waits for the first step
-        warm = Simulator(self.params, x0.copy())
-        warm.step(np.zeros(4), 1)
-        warm.specific_force()
         home = Home(*self.params.home)
         cfg = (SensorConfig.from_dict(scenario.sensor_config) if scenario.sensor_noise
                else SensorConfig.noiseless(**scenario.sensor_config))
@@ -130,32 +133,50 @@ class PlantServer:
         self._hb_next = 0.0
         self._stop = False
         self._sent_wall = 0.0
+        self._warm_up(Simulator(self.params, x0.copy(), wind=scenario.make_wind(),
+                                dt=1.0 / PHYSICS_HZ), SensorSuite(cfg, home, seed=0))
+
+    def _warm_up(self, sim, sensors) -> None:
+        """Fly throwaway copies through sensor periods up to a GPS fix, so that nothing is
+        compiled or imported for the first time while a flight controller waits for a step
+        or the real-time clock runs."""
+        from hil.codec import Codec
+
+        def encode(codec: Codec, fields: tuple) -> None:
+            codec.encode(fields, 0, 1, 1)
+
+        for _ in range(SENSOR_HZ):
+            if self._period(sim, sensors, encode):
+                break
+            sim.step(self._u(), PHYSICS_HZ // SENSOR_HZ)
 
     # ------------------------------------------------------------------ one sensor period
     def _u(self) -> np.ndarray:
         c = self.cmd
         if self.failsafe or not c.armed:
             return np.zeros(4)
-        return np.array([c.throttle, c.roll, c.pitch, c.yaw])
+        return np.array((c.throttle, c.roll, c.pitch, c.yaw))
 
     def send_sensors(self) -> None:
-        sim = self.sim
-        x = sim.x
-        t = sim.t
-        vel_ned = dcm(x[6:10]) @ x[3:6]
-        sf = sim.specific_force()
-        imu = self.sensors.imu(t, x[6:10], x[10:13], sf, x[0:3], vel_ned)
-        self.link.cork()  # one write for the whole sensor period
-        if self.stats.steps % TRUTH_EVERY == 0 and self.truth:
-            tr = self.sensors.truth(t, x[6:10], x[10:13], x[0:3], vel_ned, sf, sim.wind_ned)
-            self.link.send(truth_to_hil_state(tr))
-        fix = self.sensors.gps(t, x[0:3], vel_ned)
-        if fix is not None:
-            self.link.send(gps_to_hil_gps(fix))
-        self.link.send(imu_to_hil_sensor(imu))
+        """Read the sensors at the current state and send the period's messages in one write."""
+        self.link.cork()
+        self._period(self.sim, self.sensors, self.link.send_fields)
         self.link.flush()
         self._sent_wall = time.perf_counter()
-        self._sent_usec = int(round(t * 1e6))
+        self._sent_usec = int(round(self.sim.t * 1e6))
+
+    def _period(self, sim, sensors, send) -> bool:
+        """One sensor period's readings of ``sim`` by ``sensors``, each message given to
+        ``send(codec, fields)``; True if it held a GPS fix."""
+        imu, truth, fix = sensors.sample(
+            sim.t, sim.x, sim.specific_force(), sim.wind_ned,
+            truth=self.truth and self.stats.steps % TRUTH_EVERY == 0)
+        if truth is not None:
+            send(HIL_STATE_QUATERNION, hil_state_fields(truth))
+        if fix is not None:
+            send(HIL_GPS, hil_gps_fields(fix))
+        send(HIL_SENSOR, hil_sensor_fields(imu))
+        return fix is not None
 
     def _heartbeat(self, now_wall: float) -> None:
         if now_wall >= self._hb_next:
@@ -202,7 +223,7 @@ class PlantServer:
         self.sim.step(self._u(), PHYSICS_HZ // SENSOR_HZ)
         self.stats.steps += 1
         self.stats.sim_time_s = self.sim.t
-        if not np.all(np.isfinite(self.sim.x)):
+        if not math.isfinite(sum(self.sim.x.tolist())):  # NaN or Inf anywhere
             raise RuntimeError("plant state is no longer finite")
 
     # ------------------------------------------------------------------ loops
@@ -214,13 +235,14 @@ class PlantServer:
             now = time.perf_counter()
             self._heartbeat(now)
             if self.realtime or not self._got_lockstep or not self.link.connected:
-                # pace to the wall clock
-                if now < next_t:
-                    self._take(self.link.poll(next_t - now))
+                # pace to the wall clock: wait for commands until shortly before the period
+                # starts, then spin (a sleep or select wakes 50-100 us late, often more)
+                while now < next_t - SPIN_S:
+                    self._take(self.link.poll(next_t - SPIN_S - now))
                     now = time.perf_counter()
-                    if now < next_t:
-                        time.sleep(next_t - now)
-                start = time.perf_counter()
+                while now < next_t:
+                    now = time.perf_counter()
+                start = now
                 if self.realtime:
                     self.stats.jitter_us.append(max(0.0, (start - next_t) * 1e6))
                 next_t += period
@@ -238,7 +260,7 @@ class PlantServer:
                 self.send_sensors()
                 waited = time.perf_counter()
                 while not self._stop:
-                    if self._take(self.link.poll(0.1)):
+                    if self._take(self.link.poll(0.1, spin_s=LOCKSTEP_SPIN_S)):
                         self.stats.lockstep_replies += 1
                         break
                     if not self.link.connected:
@@ -279,12 +301,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bind", metavar="ADDR",
                     help="address a listening --link (tcpin:, udpin:) may bind beyond loopback "
                          "(default 127.0.0.1 only; see docs/safety.md)")
+    ap.add_argument("--rt-priority", type=int, metavar="N",
+                    help="run under SCHED_FIFO at priority N (1-99), as PX4 does on Linux; "
+                         "needs root or CAP_SYS_NICE (default: normal scheduling)")
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO,
                         format="%(asctime)s hil-plant %(levelname)s %(message)s")
     if a.failsafe_timeout <= 0 or not math.isfinite(a.failsafe_timeout):
         print("hil-plant: --failsafe-timeout must be a positive number", file=sys.stderr)
+        return 2
+    try:
+        sched = apply_priority(a.rt_priority, "hil-plant")
+    except ValueError as exc:
+        print(f"hil-plant: {exc}", file=sys.stderr)
         return 2
     try:
         params = load_params(a.params)
@@ -310,10 +340,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     server = PlantServer(link, scenario, params, realtime=a.realtime, truth=not a.no_truth,
                          failsafe_timeout=a.failsafe_timeout, seed=a.seed)
+    settle()
     signal.signal(signal.SIGTERM, server.stop)
     signal.signal(signal.SIGINT, server.stop)
-    log.info("serving %s on %s (%s, scenario %s)", "PX4 simulator API", a.link,
-             "realtime" if a.realtime else "lockstep", scenario.name)
+    log.info("serving %s on %s (%s, scenario %s, %s)", "PX4 simulator API", a.link,
+             "realtime" if a.realtime else "lockstep", scenario.name, sched)
     try:
         stats = server.run(a.duration)
     finally:

@@ -26,11 +26,16 @@ import pymap3d
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+from hil.codec import codec_for  # noqa: E402
 from plant.geodesy import Home, LocalGeodetic  # noqa: E402
 from plant.readings import GpsReading, ImuReading, TruthSample  # noqa: E402
 
 __all__ = [
     "ActuatorCommand",
+    "HIL_ACTUATOR_CONTROLS",
+    "HIL_GPS",
+    "HIL_SENSOR",
+    "HIL_STATE_QUATERNION",
     "FIELDS_ACCEL",
     "FIELDS_ALL",
     "FIELDS_BARO",
@@ -38,9 +43,13 @@ __all__ = [
     "FIELDS_MAG",
     "command_to_hil_actuator_controls",
     "gps_to_hil_gps",
+    "hil_actuator_controls_fields",
     "hil_actuator_controls_to_command",
+    "hil_gps_fields",
     "hil_gps_to_gps",
+    "hil_sensor_fields",
     "hil_sensor_to_imu",
+    "hil_state_fields",
     "hil_state_to_truth",
     "imu_to_hil_sensor",
     "mavlink2",
@@ -95,7 +104,35 @@ def _deg_e7(deg: float) -> int:
 
 
 def _clip_int(value: float, lo: int, hi: int) -> int:
-    return int(min(hi, max(lo, round(value))))
+    v = round(value)
+    return lo if v < lo else hi if v > hi else int(v)
+
+
+def _floats(v) -> list[float]:
+    """A vector (numpy array or sequence) as Python floats (fast arithmetic, packable)."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+
+
+# Each message is built in one place, as its fields in the order of pymavlink's constructor:
+# ``*_fields`` give them to the hot path (``Link.send_fields(HIL_SENSOR, ...)``, no message
+# object), the ``*_to_*`` functions wrap the same tuple in pymavlink's message object.
+HIL_SENSOR = codec_for(mavlink2.MAVLINK_MSG_ID_HIL_SENSOR)
+HIL_GPS = codec_for(mavlink2.MAVLINK_MSG_ID_HIL_GPS)
+HIL_STATE_QUATERNION = codec_for(mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
+HIL_ACTUATOR_CONTROLS = codec_for(mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS)
+
+
+def hil_sensor_fields(
+    imu: ImuReading, *, mag: bool = True, baro: bool = True, sensor_id: int = 0
+) -> tuple:
+    """The fields of HIL_SENSOR (see :func:`imu_to_hil_sensor`)."""
+    fields = FIELDS_ACCEL | FIELDS_GYRO | (FIELDS_MAG if mag else 0) | (FIELDS_BARO if baro else 0)
+    ax, ay, az = _floats(imu.accel)
+    gx, gy, gz = _floats(imu.gyro)
+    mx, my, mz = _floats(imu.mag)
+    return (int(round(imu.time_s * 1e6)), ax, ay, az, gx, gy, gz, mx, my, mz,
+            float(imu.abs_pressure), float(imu.diff_pressure), float(imu.pressure_alt),
+            float(imu.temperature), fields, sensor_id)  # fmt: skip
 
 
 def imu_to_hil_sensor(
@@ -105,26 +142,16 @@ def imu_to_hil_sensor(
 
     ``time_usec`` is the simulation time; pressures in hPa, mag in gauss, as PX4 reads them.
     """
-    fields = FIELDS_ACCEL | FIELDS_GYRO | (FIELDS_MAG if mag else 0) | (FIELDS_BARO if baro else 0)
-    a, w, m = imu.accel, imu.gyro, imu.mag
-    return mavlink2.MAVLink_hil_sensor_message(
-        int(round(imu.time_s * 1e6)),
-        float(a[0]), float(a[1]), float(a[2]),
-        float(w[0]), float(w[1]), float(w[2]),
-        float(m[0]), float(m[1]), float(m[2]),
-        float(imu.abs_pressure), float(imu.diff_pressure),
-        float(imu.pressure_alt), float(imu.temperature),
-        fields, sensor_id,
-    )  # fmt: skip
+    return HIL_SENSOR.cls(*hil_sensor_fields(imu, mag=mag, baro=baro, sensor_id=sensor_id))
 
 
 def hil_sensor_to_imu(msg: mavlink2.MAVLink_hil_sensor_message) -> ImuReading:
     """ImuReading (SI, hPa, gauss, body FRD) from a validated HIL_SENSOR."""
     return ImuReading(
         time_s=msg.time_usec * 1e-6,
-        accel=np.array([msg.xacc, msg.yacc, msg.zacc]),
-        gyro=np.array([msg.xgyro, msg.ygyro, msg.zgyro]),
-        mag=np.array([msg.xmag, msg.ymag, msg.zmag]),
+        accel=np.array((msg.xacc, msg.yacc, msg.zacc)),
+        gyro=np.array((msg.xgyro, msg.ygyro, msg.zgyro)),
+        mag=np.array((msg.xmag, msg.ymag, msg.zmag)),
         abs_pressure=float(msg.abs_pressure),
         diff_pressure=float(msg.diff_pressure),
         pressure_alt=float(msg.pressure_alt),
@@ -132,17 +159,14 @@ def hil_sensor_to_imu(msg: mavlink2.MAVLink_hil_sensor_message) -> ImuReading:
     )
 
 
-def gps_to_hil_gps(gps: GpsReading, *, gps_id: int = 0) -> mavlink2.MAVLink_hil_gps_message:
-    """HIL_GPS (degE7, mm MSL, cm/s, eph/epv as cm of accuracy, cog cdeg) from a GNSS fix.
-
-    ``cog`` is UINT16_MAX (unknown) below 0.1 m/s of ground speed.
-    """
-    vn, ve, vd = (float(v) for v in gps.vel_ned)
+def hil_gps_fields(gps: GpsReading, *, gps_id: int = 0) -> tuple:
+    """The fields of HIL_GPS (see :func:`gps_to_hil_gps`)."""
+    vn, ve, vd = _floats(gps.vel_ned)
     speed = math.hypot(vn, ve)
     cog = UINT16_MAX
     if speed >= 0.1:
         cog = _clip_int(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999)
-    return mavlink2.MAVLink_hil_gps_message(
+    return (
         int(round(gps.time_s * 1e6)),
         int(gps.fix_type),
         _deg_e7(gps.lat_deg),
@@ -157,7 +181,16 @@ def gps_to_hil_gps(gps: GpsReading, *, gps_id: int = 0) -> mavlink2.MAVLink_hil_
         cog,
         _clip_int(gps.satellites_visible, 0, 255),
         gps_id,
+        0,  # yaw: not given
     )
+
+
+def gps_to_hil_gps(gps: GpsReading, *, gps_id: int = 0) -> mavlink2.MAVLink_hil_gps_message:
+    """HIL_GPS (degE7, mm MSL, cm/s, eph/epv as cm of accuracy, cog cdeg) from a GNSS fix.
+
+    ``cog`` is UINT16_MAX (unknown) below 0.1 m/s of ground speed.
+    """
+    return HIL_GPS.cls(*hil_gps_fields(gps, gps_id=gps_id))
 
 
 def hil_gps_to_gps(msg: mavlink2.MAVLink_hil_gps_message) -> GpsReading:
@@ -167,7 +200,7 @@ def hil_gps_to_gps(msg: mavlink2.MAVLink_hil_gps_message) -> GpsReading:
         lat_deg=msg.lat * 1e-7,
         lon_deg=msg.lon * 1e-7,
         alt_m=msg.alt * 1e-3,
-        vel_ned=np.array([msg.vn, msg.ve, msg.vd], dtype=float) * 0.01,
+        vel_ned=np.array((msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01)),
         eph_m=msg.eph * 0.01,
         epv_m=msg.epv * 0.01,
         fix_type=int(msg.fix_type),
@@ -175,24 +208,33 @@ def hil_gps_to_gps(msg: mavlink2.MAVLink_hil_gps_message) -> GpsReading:
     )
 
 
+_MG = 1000.0 / G0  # mG per m/s^2
+
+
+def hil_state_fields(truth: TruthSample) -> tuple:
+    """The fields of HIL_STATE_QUATERNION (see :func:`truth_to_hil_state`)."""
+    vx, vy, vz = _floats(truth.vel_ned)
+    ax, ay, az = _floats(truth.accel_body)
+    p, q, r = _floats(truth.rates)
+    airspeed = _clip_int(truth.airspeed * 100.0, 0, UINT16_MAX)
+    return (
+        int(round(truth.time_s * 1e6)),
+        _floats(truth.quat),
+        p, q, r,
+        _deg_e7(truth.lat_deg), _deg_e7(truth.lon_deg), int(round(truth.alt_m * 1000.0)),
+        _clip_int(vx * 100.0, -32768, 32767),
+        _clip_int(vy * 100.0, -32768, 32767),
+        _clip_int(vz * 100.0, -32768, 32767),
+        airspeed, airspeed,
+        _clip_int(ax * _MG, -32768, 32767),
+        _clip_int(ay * _MG, -32768, 32767),
+        _clip_int(az * _MG, -32768, 32767),
+    )  # fmt: skip
+
+
 def truth_to_hil_state(truth: TruthSample) -> mavlink2.MAVLink_hil_state_quaternion_message:
     """HIL_STATE_QUATERNION (ground truth: quaternion, rad/s, degE7, mm, cm/s, mG)."""
-    v = truth.vel_ned
-    acc = truth.accel_body
-    airspeed = _clip_int(truth.airspeed * 100.0, 0, UINT16_MAX)
-    return mavlink2.MAVLink_hil_state_quaternion_message(
-        int(round(truth.time_s * 1e6)),
-        [float(q) for q in truth.quat],
-        float(truth.rates[0]), float(truth.rates[1]), float(truth.rates[2]),
-        _deg_e7(truth.lat_deg), _deg_e7(truth.lon_deg), int(round(truth.alt_m * 1000.0)),
-        _clip_int(v[0] * 100.0, -32768, 32767),
-        _clip_int(v[1] * 100.0, -32768, 32767),
-        _clip_int(v[2] * 100.0, -32768, 32767),
-        airspeed, airspeed,
-        _clip_int(acc[0] / G0 * 1000.0, -32768, 32767),
-        _clip_int(acc[1] / G0 * 1000.0, -32768, 32767),
-        _clip_int(acc[2] / G0 * 1000.0, -32768, 32767),
-    )  # fmt: skip
+    return HIL_STATE_QUATERNION.cls(*hil_state_fields(truth))
 
 
 @functools.lru_cache(maxsize=8)
@@ -208,19 +250,19 @@ def hil_state_to_truth(
     Quantized as the wire carries it: about 1 cm in position, 1 cm/s in velocity.
     """
     lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
-    q = np.array(msg.attitude_quaternion, dtype=float)
-    q /= np.linalg.norm(q)
+    w, x, y, z = msg.attitude_quaternion
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
     n, e, d = _local(origin).to_ned(lat, lon, alt)  # pymap3d to second order (hot path)
     return TruthSample(
         time_s=msg.time_usec * 1e-6,
-        quat=q,
-        rates=np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float),
-        pos_ned=np.array([n, e, d], dtype=float),
-        vel_ned=np.array([msg.vx, msg.vy, msg.vz], dtype=float) * 0.01,
+        quat=np.array((w / norm, x / norm, y / norm, z / norm)),
+        rates=np.array((msg.rollspeed, msg.pitchspeed, msg.yawspeed), dtype=float),
+        pos_ned=np.array((n, e, d), dtype=float),
+        vel_ned=np.array((msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)),
         lat_deg=lat,
         lon_deg=lon,
         alt_m=alt,
-        accel_body=np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float) * (G0 / 1000.0),
+        accel_body=np.array((msg.xacc, msg.yacc, msg.zacc), dtype=float) * (G0 / 1000.0),
         airspeed=msg.true_airspeed * 0.01,
     )
 
@@ -241,10 +283,11 @@ def validate_command(cmd: ActuatorCommand) -> str | None:
     return None
 
 
-def command_to_hil_actuator_controls(
-    cmd: ActuatorCommand, *, lockstep: bool = True
-) -> mavlink2.MAVLink_hil_actuator_controls_message:
-    """HIL_ACTUATOR_CONTROLS in the saucer channel map, with the armed and lockstep bits.
+_NO_CONTROLS = [0.0] * 12
+
+
+def hil_actuator_controls_fields(cmd: ActuatorCommand, *, lockstep: bool = True) -> tuple:
+    """The fields of HIL_ACTUATOR_CONTROLS (see :func:`command_to_hil_actuator_controls`).
 
     Raises
     ------
@@ -255,13 +298,21 @@ def command_to_hil_actuator_controls(
     if reason is not None:
         raise ValueError(f"invalid actuator command: {reason}")
     controls = [float(cmd.throttle), float(cmd.roll), float(cmd.pitch), float(cmd.yaw)]
-    controls += [0.0] * 12
-    return mavlink2.MAVLink_hil_actuator_controls_message(
-        int(cmd.time_usec),
-        controls,
-        ARMED_FLAG if cmd.armed else 0,
-        LOCKSTEP_FLAG if lockstep else 0,
-    )
+    return (int(cmd.time_usec), controls + _NO_CONTROLS, ARMED_FLAG if cmd.armed else 0,
+            LOCKSTEP_FLAG if lockstep else 0)
+
+
+def command_to_hil_actuator_controls(
+    cmd: ActuatorCommand, *, lockstep: bool = True
+) -> mavlink2.MAVLink_hil_actuator_controls_message:
+    """HIL_ACTUATOR_CONTROLS in the saucer channel map, with the armed and lockstep bits.
+
+    Raises
+    ------
+    ValueError
+        If the command is not finite or out of range (see :func:`validate_command`).
+    """
+    return HIL_ACTUATOR_CONTROLS.cls(*hil_actuator_controls_fields(cmd, lockstep=lockstep))
 
 
 def hil_actuator_controls_to_command(

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 from ambiance import Atmosphere
+from numba import njit
 from pygeomag import GeoMag
 
 __all__ = [
@@ -263,6 +264,24 @@ def isa(
     return p, t, rho
 
 
+@njit(cache=True, error_model="numpy")
+def troposphere_nb(alt_m):
+    """Compiled core of `isa_troposphere`: (pressure Pa, temperature K, True), or
+    (nan, nan, False) outside the troposphere (-5 km to 11 km of geopotential height)."""
+    geopotential = _R_EARTH * alt_m / (_R_EARTH + alt_m)
+    if not _H_MIN <= geopotential <= _H_TROPOPAUSE:
+        return math.nan, math.nan, False
+    temperature = _T0 - _LAPSE * geopotential
+    return _P0 * (temperature / _T0) ** _EXPONENT, temperature, True
+
+
+@njit(cache=True, error_model="numpy")
+def pressure_altitude_nb(pressure_pa):
+    """Compiled core of `pressure_altitude` (`pressure_pa` positive, not checked)."""
+    geopotential = _T0 / _LAPSE * (1.0 - (pressure_pa / _P0) ** (1.0 / _EXPONENT))
+    return _R_EARTH * geopotential / (_R_EARTH - geopotential)
+
+
 def isa_troposphere(alt_m: float) -> tuple[float, float]:
     """Closed-form ICAO troposphere, fast enough for a 250 Hz barometer.
 
@@ -281,12 +300,11 @@ def isa_troposphere(alt_m: float) -> tuple[float, float]:
     temperature_k : float
         Temperature (K).
     """
-    geopotential = _R_EARTH * alt_m / (_R_EARTH + alt_m)
-    if not _H_MIN <= geopotential <= _H_TROPOPAUSE:
+    pressure, temperature, inside = troposphere_nb(_finite_float("alt_m", alt_m))
+    if not inside:
         p, t, _ = isa(alt_m)
         return float(p), float(t)
-    temperature = _T0 - _LAPSE * geopotential
-    return _P0 * (temperature / _T0) ** _EXPONENT, temperature
+    return pressure, temperature
 
 
 def pressure_altitude(pressure_pa: float) -> float:
@@ -311,8 +329,19 @@ def pressure_altitude(pressure_pa: float) -> float:
     """
     if not pressure_pa > 0.0:
         raise ValueError(f"pressure_pa must be positive, got {pressure_pa}")
-    geopotential = _T0 / _LAPSE * (1.0 - (pressure_pa / _P0) ** (1.0 / _EXPONENT))
-    return _R_EARTH * geopotential / (_R_EARTH - geopotential)
+    return pressure_altitude_nb(float(pressure_pa))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def local_geodetic_nb(coef, n, e, d):
+    """Compiled core of :meth:`LocalGeodetic.geodetic_of`: ``coef`` is its (3, 10) table."""
+    nn, ee, dd, ne, nd, ed = n * n, e * e, d * d, n * e, n * d, e * d
+    out = [0.0, 0.0, 0.0]
+    for k in range(3):
+        c = coef[k]
+        out[k] = (c[0] + (c[1] * n + c[2] * e + c[3] * d)
+                  + (c[4] * nn + c[5] * ee + c[6] * dd + c[7] * ne + c[8] * nd + c[9] * ed))
+    return out[0], out[1], out[2]
 
 
 class LocalGeodetic:
@@ -339,12 +368,25 @@ class LocalGeodetic:
         dg = np.array([scale_m / 111_000.0, scale_m / 111_000.0, scale_m])
         self._ij, self._ih = _quadratic(inv, h0, dg)
         self._h0 = h0
+        # per output k: h0, the Jacobian row, then the quadratic form's coefficients of
+        # nn, ee, dd, ne, nd, ed (the Hessian is symmetric: 0.5 H_ii and H_ij)
+        fh = 0.5 * (self._fh + self._fh.transpose(0, 2, 1))
+        self.coef = np.array([
+            (h0[k], *self._fj[k], 0.5 * fh[k, 0, 0], 0.5 * fh[k, 1, 1], 0.5 * fh[k, 2, 2],
+             fh[k, 0, 1], fh[k, 0, 2], fh[k, 1, 2]) for k in range(3)])
 
     def to_geodetic(self, ned) -> tuple[float, float, float]:
-        """(lat deg, lon deg, alt m) of a NED point (m)."""
+        """(lat deg, lon deg, alt m) of a NED point (m), shape (3,)."""
         x = np.asarray(ned, float)
-        g = self._h0 + self._fj @ x + 0.5 * np.einsum("kij,i,j->k", self._fh, x, x)
-        return float(g[0]), float(g[1]), float(g[2])
+        if x.shape != (3,):
+            raise ValueError(f"ned must have shape (3,), got {x.shape}")
+        n, e, d = x.tolist()
+        return self.geodetic_of(n, e, d)
+
+    def geodetic_of(self, n: float, e: float, d: float) -> tuple[float, float, float]:
+        """(lat deg, lon deg, alt m) of the NED point (`n`, `e`, `d`) (m) given as floats
+        (not checked); compiled (:func:`local_geodetic_nb` on ``self.coef``)."""
+        return local_geodetic_nb(self.coef, float(n), float(e), float(d))
 
     def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
         """NED point (m) of a geodetic position."""

@@ -6,9 +6,13 @@ free of MAVLink: `hil` converts them to HIL_SENSOR / HIL_GPS / HIL_STATE_QUATERN
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import Any, TypeVar
 
 import numpy as np
+
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,3 +76,22 @@ class TruthSample:
     alt_m: float
     accel_body: np.ndarray
     airspeed: float
+
+
+def fast_constructor(cls: type[_T]) -> Callable[..., _T]:
+    """A constructor of the frozen, slotted dataclass `cls` taking every field positionally
+    (no defaults, no checks), for the 250 Hz sensor path. It fills the slots through their
+    descriptors, about half the cost of the frozen ``__init__`` (``object.__setattr__`` per
+    field); like that ``__init__`` it is generated code. The instance equals ``cls(*values)``.
+    """
+    names = [f.name for f in fields(cls)]
+    scope: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
+    lines = [f"def make({', '.join(names)}):", "    obj = _new(_cls)"]
+    for i, name in enumerate(names):
+        scope[f"_set{i}"] = getattr(cls, name).__set__
+        lines.append(f"    _set{i}(obj, {name})")
+    lines.append("    return obj")
+    exec("\n".join(lines), scope)  # noqa: S102 (source built above from field names only)
+    make = scope["make"]
+    make.__doc__ = f"{cls.__name__}({', '.join(names)}), built through its slots."
+    return make

@@ -6,8 +6,10 @@ start at a random turn-on value and then random-walk. Everything is drawn from n
 Generators seeded by `seed` (one stream for the IMU, one for the GNSS, so the GNSS call pattern
 does not change the IMU noise): the same seed and the same calls give identical readings.
 
-`SensorSuite.imu` is the 250 Hz hot path: no scipy, no pymap3d, the magnetic field is computed
-once at construction and the barometer uses the closed-form ICAO troposphere.
+`SensorSuite.sample` is the 250 Hz hot path (IMU, truth and GNSS from the plant state in one call,
+on Python floats); `imu`, `truth` and `gps` check their array inputs and run the same models. No
+scipy and no pymap3d but for a GNSS fix (10 Hz): the magnetic field is computed once at
+construction and the barometer uses the closed-form ICAO troposphere.
 """
 
 from __future__ import annotations
@@ -20,17 +22,22 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from plant.frames import quat_to_dcm
 from plant.geodesy import (
     Home,
     LocalGeodetic,
     isa_troposphere,
+    local_geodetic_nb,
     magnetic_field_ned,
     ned_to_geodetic,
     pressure_altitude,
+    pressure_altitude_nb,
+    troposphere_nb,
 )
-from plant.readings import GpsReading, ImuReading, TruthSample
+from plant.readings import GpsReading, ImuReading, TruthSample, fast_constructor
+from plant.state import N_STATE
 
 __all__ = ["SensorConfig", "SensorSuite"]
 
@@ -175,12 +182,134 @@ class SensorConfig:
         return cls.from_dict(zero)
 
 
-def _vec(name: str, value: Any, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
+# The compiled sensor model (_sensor_kernel): its configuration vector ...
+_C_ACCEL, _C_GYRO, _C_MAG, _C_BARO, _C_ACCEL_RW, _C_GYRO_RW = 0, 1, 2, 3, 4, 5
+_C_MAG_NED = 6  # 6:9 Earth's field NED (gauss)
+_C_HOME_ALT = 9
+_N_CFG = 10
+# ... and its output vector
+_O_ACCEL, _O_GYRO, _O_MAG = 0, 3, 6  # body FRD, m/s^2, rad/s, gauss
+_O_PRESSURE, _O_TEMPERATURE, _O_PRESSURE_ALT = 9, 10, 11  # Pa, K, m
+_O_QUAT, _O_RATES, _O_POS, _O_VEL, _O_FORCE = 12, 16, 19, 22, 25  # truth, unit quaternion
+_O_LAT, _O_LON, _O_ALT, _O_AIRSPEED = 28, 29, 30, 31
+_O_STATUS, _O_NORM = 32, 33
+_N_OUT = 34
+_OK, _BAD_INPUT, _BAD_QUAT, _OUTSIDE_TROPOSPHERE, _BAD_OUTPUT, _BAD_SHAPE = range(6)
+
+
+_ROTATE, _IMU, _TRUTH = 1, 2, 4  # _sensor_kernel's flags
+
+
+# explicit signature: any other argument type is a TypeError (see SensorSuite._run), never a
+# new compilation
+@njit("float64[::1](float64[::1], float64[::1], float64[::1], int64, float64, float64[:, ::1],"
+      " int64, float64[::1], float64[::1], float64[:, ::1])", cache=True, error_model="numpy")
+def _sensor_kernel(x, force, wind, flags, dt, noise, row, bias, cfg, geo):
+    """Every sensor value of one sample into a fresh (_N_OUT,) vector (see _O_*).
+
+    ``x`` (17,) is laid out as the plant state (position, velocity, quaternion, rates: 0:13);
+    the velocity is in body axes and turned to NED by the quaternion if ``flags & _ROTATE``,
+    else NED. The IMU part (``flags & _IMU``) adds the noise row ``noise[row]`` and walks the
+    biases ``bias`` (6,) by ``dt`` (s); the truth part (``flags & _TRUTH``) adds geodetic
+    position (``geo``, a :class:`plant.geodesy.LocalGeodetic` table) and airspeed.
+    ``out[_O_STATUS]`` is _OK or why not: a wrong size or a non-finite input, a quaternion
+    norm off 1 by over 1e-3 (nothing is changed then), a non-finite result, or an altitude
+    outside the closed-form troposphere (then ``out[_O_PRESSURE]`` is the altitude and
+    ``out[_O_TEMPERATURE]`` the pressure noise).
+    """
+    out = np.zeros(_N_OUT)
+    if x.shape[0] != 17 or force.shape[0] != 3 or wind.shape[0] != 3 or (
+            flags & _IMU and not 0 <= row < noise.shape[0]):
+        out[_O_STATUS] = _BAD_SHAPE
+        return out
+    rotate, do_imu, do_truth = flags & _ROTATE, flags & _IMU, flags & _TRUTH
+    total = force[0] + force[1] + force[2] + wind[0] + wind[1] + wind[2]
+    for i in range(13):
+        total += x[i]
+    if not np.isfinite(total):
+        out[_O_STATUS] = _BAD_INPUT
+        return out
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    norm = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    if not abs(norm - 1.0) <= 1e-3:
+        out[_O_STATUS] = _BAD_QUAT
+        out[_O_NORM] = norm
+        return out
+    vn, ve, vd = x[3], x[4], x[5]
+    if rotate:
+        r = quat_to_dcm(qw, qx, qy, qz)
+        vn, ve, vd = (r[0] * x[3] + r[1] * x[4] + r[2] * x[5],
+                      r[3] * x[3] + r[4] * x[4] + r[5] * x[5],
+                      r[6] * x[3] + r[7] * x[4] + r[8] * x[5])
+    qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
+    out[_O_QUAT] = qw
+    out[_O_QUAT + 1] = qx
+    out[_O_QUAT + 2] = qy
+    out[_O_QUAT + 3] = qz
+    for i in range(3):
+        out[_O_RATES + i] = x[10 + i]
+        out[_O_POS + i] = x[i]
+        out[_O_FORCE + i] = force[i]
+    out[_O_VEL] = vn
+    out[_O_VEL + 1] = ve
+    out[_O_VEL + 2] = vd
+    status = _OK
+    if do_imu:
+        n = noise[row]
+        if dt > 0.0:
+            ka = cfg[_C_ACCEL_RW] * np.sqrt(dt)
+            kg = cfg[_C_GYRO_RW] * np.sqrt(dt)
+            for i in range(3):
+                bias[i] += ka * n[10 + i]
+                bias[3 + i] += kg * n[13 + i]
+        sa, sg, sm = cfg[_C_ACCEL], cfg[_C_GYRO], cfg[_C_MAG]
+        for i in range(3):
+            out[_O_ACCEL + i] = force[i] + bias[i] + sa * n[i]
+            out[_O_GYRO + i] = x[10 + i] + bias[3 + i] + sg * n[3 + i]
+        m = quat_to_dcm(qw, qx, qy, qz)
+        bn, be, bd = cfg[_C_MAG_NED], cfg[_C_MAG_NED + 1], cfg[_C_MAG_NED + 2]
+        out[_O_MAG] = m[0] * bn + m[3] * be + m[6] * bd + sm * n[6]
+        out[_O_MAG + 1] = m[1] * bn + m[4] * be + m[7] * bd + sm * n[7]
+        out[_O_MAG + 2] = m[2] * bn + m[5] * be + m[8] * bd + sm * n[8]
+        check = 0.0
+        for i in range(9):
+            check += out[i]
+        altitude = cfg[_C_HOME_ALT] - x[2]
+        pressure, temperature, inside = troposphere_nb(altitude)
+        if inside:
+            pressure += cfg[_C_BARO] * n[9]
+            out[_O_PRESSURE] = pressure
+            out[_O_TEMPERATURE] = temperature
+            if pressure > 0.0:
+                out[_O_PRESSURE_ALT] = pressure_altitude_nb(pressure)
+            check += pressure + out[_O_PRESSURE_ALT]
+            if not pressure > 0.0:
+                check = np.nan
+        else:
+            out[_O_PRESSURE] = altitude
+            out[_O_TEMPERATURE] = cfg[_C_BARO] * n[9]
+            status = _OUTSIDE_TROPOSPHERE
+        if not np.isfinite(check):
+            status = _BAD_OUTPUT
+    if do_truth:
+        lat, lon, alt = local_geodetic_nb(geo, x[0], x[1], x[2])
+        out[_O_LAT] = lat
+        out[_O_LON] = lon
+        out[_O_ALT] = alt
+        an, ae, ad = vn - wind[0], ve - wind[1], vd - wind[2]
+        out[_O_AIRSPEED] = np.sqrt(an * an + ae * ae + ad * ad)
+    out[_O_STATUS] = status
+    return out
+
+
+def _array(name: str, value: Any, n: int) -> np.ndarray:
+    """`value` as a contiguous float64 array of shape (n,) (no copy when it is one)."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,) \
+            and value.flags.c_contiguous:
+        return value
+    arr = np.ascontiguousarray(value, dtype=np.float64)
     if arr.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite, got {arr}")
     return arr
 
 
@@ -192,6 +321,15 @@ def _floats(name: str, value: Any, n: int) -> list[float]:
     return arr.tolist()
 
 
+class _NonFinite(Exception):
+    """_sensor_kernel found a non-finite input; the public method names it."""
+
+
+_make_imu = fast_constructor(ImuReading)
+_make_truth = fast_constructor(TruthSample)
+_ZERO3 = np.zeros(3)  # no wind (the IMU alone does not read it)
+
+
 def _raise_non_finite(**arrays: Any) -> None:
     """Slow path: name the first non-finite input."""
     for name, value in arrays.items():
@@ -201,12 +339,12 @@ def _raise_non_finite(**arrays: Any) -> None:
     raise ValueError("sensor model produced a non-finite value from finite inputs")
 
 
-def _unit_quat(value: Any) -> tuple[float, float, float, float]:
+def _unit_quat(value: Any) -> None:
+    """Check a quaternion: shape (4,), finite, norm within 1e-3 of 1."""
     w, x, y, z = _floats("quat", value, 4)
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if not abs(norm - 1.0) <= 1e-3:  # also catches NaN and inf
         raise ValueError(f"quat must be a finite unit quaternion (w, x, y, z), norm {norm}")
-    return w / norm, x / norm, y / norm, z / norm
 
 
 def _time(t: Any) -> float:
@@ -256,29 +394,104 @@ class SensorSuite:
         self.decimal_year = decimal_year
         self.mag_ned = magnetic_field_ned(home, decimal_year)  # gauss
         self._local = LocalGeodetic(home)  # fast path for truth at 250 Hz
-        self._mag_ned = tuple(self.mag_ned.tolist())
         imu_seq, gps_seq = np.random.SeedSequence(self.seed).spawn(2)
         self._imu_rng = np.random.default_rng(imu_seq)
         self._gps_rng = np.random.default_rng(gps_seq)
         c = config
-        self._accel_bias = (c.accel_bias_init_std * self._imu_rng.standard_normal(3)).tolist()
-        self._gyro_bias = (c.gyro_bias_init_std * self._imu_rng.standard_normal(3)).tolist()
-        self._noise: list[list[float]] = []
+        accel_bias = c.accel_bias_init_std * self._imu_rng.standard_normal(3)
+        gyro_bias = c.gyro_bias_init_std * self._imu_rng.standard_normal(3)
+        self._bias = np.concatenate([accel_bias, gyro_bias])  # walked in place
+        self._cfg = np.zeros(_N_CFG)
+        self._cfg[[_C_ACCEL, _C_GYRO, _C_MAG, _C_BARO, _C_ACCEL_RW, _C_GYRO_RW]] = (
+            c.accel_noise_std, c.gyro_noise_std, c.mag_noise_std, c.baro_noise_std,
+            c.accel_bias_rw, c.gyro_bias_rw)
+        self._cfg[_C_MAG_NED:_C_MAG_NED + 3] = self.mag_ned
+        self._cfg[_C_HOME_ALT] = home.alt_m
+        self._noise = np.empty((0, _IMU_NOISE_COLS))
         self._noise_i = 0
         self._imu_last_t: float | None = None
-        self._gps_buf: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        # GNSS delay line: (t, pn, pe, pd, vn, ve, vd) floats, oldest first
+        self._gps_buf: deque[tuple[float, float, float, float, float, float, float]] = deque()
         self._gps_period = 1.0 / c.gps_rate_hz
         self._gps_next = -math.inf
         self._gps_last_t = -math.inf
 
-    def _noise_row(self) -> list[float]:
-        if self._noise_i >= len(self._noise):
-            block = self._imu_rng.standard_normal((_NOISE_BLOCK, _IMU_NOISE_COLS))
-            self._noise = block.tolist()
-            self._noise_i = 0
-        row = self._noise[self._noise_i]
-        self._noise_i += 1
-        return row
+    def _run(self, t: float, x: np.ndarray, force: Any, wind: Any, flags: int
+             ) -> tuple[np.ndarray, list[float]]:
+        """Run `_sensor_kernel` (the IMU part at time `t`, s, if ``flags & _IMU``), raising on
+        its status; the output vector and its values as floats. `t` is checked by the
+        caller; `x`, `force` and `wind` may be any array_like."""
+        last = self._imu_last_t
+        dt = 0.0
+        row = 0
+        if flags & _IMU:
+            if last is not None and t < last:
+                raise ValueError(f"t = {t} s is earlier than the previous IMU sample ({last} s)")
+            dt = 0.0 if last is None else t - last
+            row = self._noise_i
+            if row >= self._noise.shape[0]:
+                self._noise = self._imu_rng.standard_normal((_NOISE_BLOCK, _IMU_NOISE_COLS))
+                row = 0
+        try:
+            out = _sensor_kernel(x, force, wind, flags, dt, self._noise, row, self._bias,
+                                 self._cfg, self._local.coef)
+        except TypeError:  # not contiguous float64 vectors: convert (checking the shapes)
+            x = _array("x", x, N_STATE)
+            force = _array("specific_force_body", force, 3)
+            wind = _array("wind_ned", wind, 3)
+            out = _sensor_kernel(x, force, wind, flags, dt, self._noise, row, self._bias,
+                                 self._cfg, self._local.coef)
+        if out[_O_STATUS] == _BAD_SHAPE:
+            _array("x", x, N_STATE)
+            _array("specific_force_body", force, 3)
+            _array("wind_ned", wind, 3)
+        v = out.tolist()
+        status = v[_O_STATUS]
+        if status == _BAD_INPUT:
+            raise _NonFinite
+        if status == _BAD_QUAT:
+            raise ValueError("quat must be a finite unit quaternion (w, x, y, z), "
+                             f"norm {v[_O_NORM]}")
+        if flags & _IMU:
+            self._noise_i = row + 1
+            self._imu_last_t = t
+        if status == _OUTSIDE_TROPOSPHERE:  # the tabulated atmosphere (slow, rare)
+            pressure, temperature = isa_troposphere(v[_O_PRESSURE])
+            pressure += v[_O_TEMPERATURE]
+            out[_O_PRESSURE] = v[_O_PRESSURE] = pressure
+            out[_O_TEMPERATURE] = v[_O_TEMPERATURE] = temperature
+            out[_O_PRESSURE_ALT] = v[_O_PRESSURE_ALT] = pressure_altitude(pressure)
+            status = _OK if math.isfinite(sum(v[:_O_PRESSURE_ALT + 1])) else _BAD_OUTPUT
+        if status == _BAD_OUTPUT:
+            if not v[_O_PRESSURE] > 0.0:
+                pressure_altitude(v[_O_PRESSURE])  # raises, naming it
+            _raise_non_finite()
+        return out, v
+
+    @staticmethod
+    def _imu_reading(t: float, out: np.ndarray, v: list[float]) -> ImuReading:
+        # time_s, accel, gyro, mag, abs_pressure (hPa), diff_pressure, pressure_alt,
+        # temperature (degC); the vectors are views of the sample's own output vector
+        return _make_imu(t, out[_O_ACCEL:_O_ACCEL + 3], out[_O_GYRO:_O_GYRO + 3],
+                         out[_O_MAG:_O_MAG + 3], v[_O_PRESSURE] / 100.0, 0.0,
+                         v[_O_PRESSURE_ALT], v[_O_TEMPERATURE] - 273.15)
+
+    @staticmethod
+    def _truth_sample(t: float, out: np.ndarray, v: list[float]) -> TruthSample:
+        # time_s, quat, rates, pos_ned, vel_ned, lat_deg, lon_deg, alt_m, accel_body, airspeed
+        return _make_truth(t, out[_O_QUAT:_O_QUAT + 4], out[_O_RATES:_O_RATES + 3],
+                           out[_O_POS:_O_POS + 3], out[_O_VEL:_O_VEL + 3], v[_O_LAT],
+                           v[_O_LON], v[_O_ALT], out[_O_FORCE:_O_FORCE + 3], v[_O_AIRSPEED])
+
+    @staticmethod
+    def _as_state(quat, rates, pos_ned, vel_ned) -> np.ndarray:
+        """The parts laid out as a plant state (rotor and vanes zero)."""
+        x = np.zeros(N_STATE)
+        x[0:3] = _array("pos_ned", pos_ned, 3)
+        x[3:6] = _array("vel_ned", vel_ned, 3)
+        x[6:10] = _array("quat", quat, 4)
+        x[10:13] = _array("rates", rates, 3)
+        return x
 
     def imu(
         self,
@@ -319,85 +532,43 @@ class SensorSuite:
             If an input has the wrong shape or is not finite (the message names it), the
             quaternion is not of unit norm, or `t` goes backwards.
         """
-        # Hot path (250 Hz): plain floats, one finiteness check on the results.
         t = _time(t)
-        qw, qx, qy, qz = _unit_quat(quat)
-        p, q, r = _floats("rates", rates, 3)
-        fx, fy, fz = _floats("specific_force_body", specific_force_body, 3)
-        pos = _floats("pos_ned", pos_ned, 3)
-        vel = _floats("vel_ned", vel_ned, 3)
-        last = self._imu_last_t
-        if last is not None and t < last:
-            raise ValueError(f"t = {t} s is earlier than the previous IMU sample ({last} s)")
-        dt = 0.0 if last is None else t - last
-        self._imu_last_t = t
-        c = self.config
-        n = self._noise_row()
-        ab, gb = self._accel_bias, self._gyro_bias
-        if dt > 0.0:
-            ka = c.accel_bias_rw * math.sqrt(dt)
-            kg = c.gyro_bias_rw * math.sqrt(dt)
-            ab[0] += ka * n[10]
-            ab[1] += ka * n[11]
-            ab[2] += ka * n[12]
-            gb[0] += kg * n[13]
-            gb[1] += kg * n[14]
-            gb[2] += kg * n[15]
-        sa, sg, sm = c.accel_noise_std, c.gyro_noise_std, c.mag_noise_std
-        accel = (fx + ab[0] + sa * n[0], fy + ab[1] + sa * n[1], fz + ab[2] + sa * n[2])
-        gyro = (p + gb[0] + sg * n[3], q + gb[1] + sg * n[4], r + gb[2] + sg * n[5])
-        m = quat_to_dcm(qw, qx, qy, qz)
-        bn, be, bd = self._mag_ned
-        mag = (
-            m[0] * bn + m[3] * be + m[6] * bd + sm * n[6],
-            m[1] * bn + m[4] * be + m[7] * bd + sm * n[7],
-            m[2] * bn + m[5] * be + m[8] * bd + sm * n[8],
-        )
-        altitude = self.home.alt_m - pos[2]
-        if not math.isfinite(altitude):
-            _raise_non_finite(pos_ned=pos_ned)
-        pressure, temperature = isa_troposphere(altitude)
-        pressure += c.baro_noise_std * n[9]
-        if not math.isfinite(sum(accel) + sum(gyro) + sum(mag) + pressure + sum(pos) + sum(vel)):
-            _raise_non_finite(
-                rates=rates,
-                specific_force_body=specific_force_body,
-                pos_ned=pos_ned,
-                vel_ned=vel_ned,
-            )
-        return ImuReading(
-            time_s=t,
-            accel=np.array(accel),
-            gyro=np.array(gyro),
-            mag=np.array(mag),
-            abs_pressure=pressure / 100.0,
-            diff_pressure=0.0,
-            pressure_alt=pressure_altitude(pressure),
-            temperature=temperature - 273.15,
-        )
+        _unit_quat(quat)
+        _floats("rates", rates, 3)
+        force = _array("specific_force_body", specific_force_body, 3)
+        x = self._as_state(quat, rates, pos_ned, vel_ned)
+        try:
+            out, v = self._run(t, x, force, _ZERO3, _IMU)
+        except _NonFinite:
+            _raise_non_finite(rates=rates, specific_force_body=specific_force_body,
+                              pos_ned=pos_ned, vel_ned=vel_ned)
+        return self._imu_reading(t, out, v)
 
     @property
     def accel_bias(self) -> np.ndarray:
         """Current accelerometer bias in body FRD (m/s^2), a copy."""
-        return np.array(self._accel_bias)
+        return self._bias[0:3].copy()
 
     @property
     def gyro_bias(self) -> np.ndarray:
         """Current gyroscope bias in body FRD (rad/s), a copy."""
-        return np.array(self._gyro_bias)
+        return self._bias[3:6].copy()
 
-    def _delayed_truth(self, t_meas: float) -> tuple[np.ndarray, np.ndarray] | None:
+    def _delayed_truth(self, t_meas: float) -> tuple[float, ...] | None:
+        """(pn, pe, pd, vn, ve, vd) at `t_meas`, interpolated in the delay line; None before
+        its first sample."""
         buf = self._gps_buf
         while len(buf) >= 2 and buf[1][0] <= t_meas:
             buf.popleft()
-        t0, p0, v0 = buf[0]
+        s0 = buf[0]
+        t0 = s0[0]
         if t_meas < t0 - _T_EPS:
             return None  # not yet `gps_delay_s` of history
         if len(buf) == 1 or t_meas <= t0:
-            return p0, v0
-        t1, p1, v1 = buf[1]
-        f = (t_meas - t0) / (t1 - t0)
-        return p0 + f * (p1 - p0), v0 + f * (v1 - v0)
+            return s0[1:]
+        s1 = buf[1]
+        f = (t_meas - t0) / (s1[0] - t0)
+        return tuple(a + f * (b - a) for a, b in zip(s0[1:], s1[1:], strict=True))
 
     def gps(self, t: float, pos_ned: np.ndarray, vel_ned: np.ndarray) -> GpsReading | None:
         """Feed the GNSS receiver the truth at `t`; return a fix when one is due.
@@ -428,12 +599,19 @@ class SensorSuite:
             If an input has the wrong shape or is not finite, or `t` goes backwards.
         """
         t = _time(t)
-        pos = _vec("pos_ned", pos_ned, 3).copy()
-        vel = _vec("vel_ned", vel_ned, 3).copy()
+        pn, pe, pd = _floats("pos_ned", pos_ned, 3)
+        vn, ve, vd = _floats("vel_ned", vel_ned, 3)
+        if not math.isfinite(pn + pe + pd + vn + ve + vd):
+            _raise_non_finite(pos_ned=pos_ned, vel_ned=vel_ned)
+        return self._gps_core(t, pn, pe, pd, vn, ve, vd)
+
+    def _gps_core(self, t: float, pn: float, pe: float, pd: float, vn: float, ve: float,
+                  vd: float) -> GpsReading | None:
+        """The GNSS receiver on finite floats (see `gps`)."""
         if t < self._gps_last_t:
             raise ValueError(f"t = {t} s is earlier than the previous GNSS sample")
         self._gps_last_t = t
-        self._gps_buf.append((t, pos, vel))
+        self._gps_buf.append((t, pn, pe, pd, vn, ve, vd))
         if t < self._gps_next - _T_EPS:
             return None
         period = self._gps_period
@@ -442,16 +620,17 @@ class SensorSuite:
         delayed = self._delayed_truth(t - c.gps_delay_s)
         if delayed is None:
             return None
-        pos_d, vel_d = delayed
-        n = self._gps_rng.standard_normal(6)
-        noise_pos = n[0:3] * (c.gps_pos_noise_h, c.gps_pos_noise_h, c.gps_pos_noise_v)
-        lat, lon, alt = ned_to_geodetic(self.home, pos_d + noise_pos)
+        dn, de, dd, dvn, dve, dvd = delayed
+        n = self._gps_rng.standard_normal(6).tolist()
+        sh, sv, svel = c.gps_pos_noise_h, c.gps_pos_noise_v, c.gps_vel_noise
+        lat, lon, alt = ned_to_geodetic(
+            self.home, np.array((dn + n[0] * sh, de + n[1] * sh, dd + n[2] * sv)))
         return GpsReading(
             time_s=t,
             lat_deg=lat,
             lon_deg=lon,
             alt_m=alt,
-            vel_ned=vel_d + c.gps_vel_noise * n[3:6],
+            vel_ned=np.array((dvn + svel * n[3], dve + svel * n[4], dvd + svel * n[5])),
             eph_m=c.gps_eph_m,
             epv_m=c.gps_epv_m,
             fix_type=3,
@@ -499,22 +678,68 @@ class SensorSuite:
             If an input has the wrong shape or is not finite; the message names it.
         """
         t = _time(t)
-        q = np.array(_unit_quat(quat))
-        rates = _vec("rates", rates, 3).copy()
-        pos = _vec("pos_ned", pos_ned, 3).copy()
-        vel = _vec("vel_ned", vel_ned, 3).copy()
-        force = _vec("specific_force_body", specific_force_body, 3).copy()
-        wind = _vec("wind_ned", wind_ned, 3)
-        lat, lon, alt = self._local.to_geodetic(pos)
-        return TruthSample(
-            time_s=t,
-            quat=q,
-            rates=rates,
-            pos_ned=pos,
-            vel_ned=vel,
-            lat_deg=lat,
-            lon_deg=lon,
-            alt_m=alt,
-            accel_body=force,
-            airspeed=float(np.linalg.norm(vel - wind)),
-        )
+        _unit_quat(quat)
+        _floats("rates", rates, 3)
+        force = _array("specific_force_body", specific_force_body, 3)
+        wind = _array("wind_ned", wind_ned, 3)
+        x = self._as_state(quat, rates, pos_ned, vel_ned)
+        try:
+            out, v = self._run(t, x, force, wind, _TRUTH)
+        except _NonFinite:
+            _raise_non_finite(rates=rates, pos_ned=pos_ned, vel_ned=vel_ned,
+                              specific_force_body=specific_force_body, wind_ned=wind_ned)
+        return self._truth_sample(t, out, v)
+
+    def sample(
+        self,
+        t: float,
+        x: np.ndarray,
+        specific_force_body: np.ndarray,
+        wind_ned: np.ndarray,
+        truth: bool = True,
+    ) -> tuple[ImuReading, TruthSample | None, GpsReading | None]:
+        """Every sensor for one sensor period, from the plant state: the 250 Hz hot path.
+
+        The same models, noise streams and checks as `imu`, `truth` and `gps` called with the
+        state's parts (``vel_ned`` is the body velocity turned to NED by the state's
+        quaternion), with one conversion of the inputs to floats.
+
+        Parameters
+        ----------
+        t : float
+            Simulation time (s), non-decreasing between calls.
+        x : array_like, shape (17,)
+            Plant state (plant/state.py): position NED (m), body velocity (m/s), quaternion
+            (w, x, y, z) body to NED, body rates (rad/s), then rotor and vanes (not used).
+        specific_force_body : array_like, shape (3,)
+            Specific force in body FRD (m/s^2).
+        wind_ned : array_like, shape (3,)
+            Air velocity NED (m/s), for the truth's airspeed.
+        truth : bool
+            Whether to make the truth sample (None in its place otherwise).
+
+        Returns
+        -------
+        imu : ImuReading
+        truth : TruthSample or None
+        gps : GpsReading or None
+            A fix when one is due (see `gps`).
+
+        Raises
+        ------
+        ValueError
+            If an input has the wrong shape or is not finite (the message names it), the
+            quaternion is not of unit norm, or `t` goes backwards. Nothing changes then.
+        """
+        t = _time(t)
+        if t < self._gps_last_t:  # before the IMU draws: nothing changes on this error
+            raise ValueError(f"t = {t} s is earlier than the previous GNSS sample")
+        try:
+            out, v = self._run(t, x, specific_force_body, wind_ned,
+                               _ROTATE | _IMU | _TRUTH if truth else _ROTATE | _IMU)
+        except _NonFinite:
+            _raise_non_finite(x=x, specific_force_body=specific_force_body, wind_ned=wind_ned)
+        fix = self._gps_core(t, v[_O_POS], v[_O_POS + 1], v[_O_POS + 2], v[_O_VEL],
+                             v[_O_VEL + 1], v[_O_VEL + 2])
+        return (self._imu_reading(t, out, v),
+                self._truth_sample(t, out, v) if truth else None, fix)

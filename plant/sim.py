@@ -3,6 +3,10 @@
 Both use the same compiled RK4 (plant/vehicle.py) at a fixed step, 1 kHz by default. The wind is
 sampled at the start of every physics step and held over it. Deterministic: the same initial
 state, inputs and wind give bit-identical results on either path.
+
+`Simulator.step` with a wind uniform in space (every model of plant/wind.py: ``uniform`` True)
+reads it as floats through ``velocity_tuple`` and integrates all ``n`` steps in one compiled
+call; any other wind field is read through ``velocity(t, pos)`` before each step.
 """
 
 from __future__ import annotations
@@ -13,7 +17,15 @@ import numpy as np
 
 from plant.params import SaucerParams
 from plant.state import N_INPUT, N_STATE
-from plant.vehicle import DIAG_AIR_BODY, N_DIAG, new_work, rk4_batch_inplace, rk4_inplace
+from plant.vehicle import (
+    DIAG_AIR_BODY,
+    N_DIAG,
+    evaluate,
+    new_work,
+    rk4_batch_inplace,
+    rk4_inplace,
+    rk4_steps_inplace,
+)
 
 DEFAULT_DT = 1e-3
 
@@ -55,11 +67,26 @@ class Simulator:
         self.x = x0
         self.t = 0.0
         self.dt = float(dt)
-        self.wind = wind
         self._steps = 0
         self._work = new_work()
         self._wind_now = np.zeros(3)
+        self._wind_hold = self._wind_now.reshape(1, 3)  # a view: the held wind, still air
+        self._winds = np.zeros((4, 3))  # winds of the steps of one call (uniform winds)
+        self._winds_mv = memoryview(self._winds.reshape(-1))
         self._u = np.zeros(N_INPUT)
+        self._xdot = np.empty(N_STATE)
+        self._diag = np.empty(N_DIAG)
+        self.wind = wind
+
+    @property
+    def wind(self) -> WindField | None:
+        """The wind field (m/s NED), or None for still air (the last wind is then held)."""
+        return self._wind
+
+    @wind.setter
+    def wind(self, wind: WindField | None) -> None:
+        self._wind = wind
+        self._wind_at = wind.velocity_tuple if getattr(wind, "uniform", False) is True else None
 
     @property
     def wind_ned(self) -> np.ndarray:
@@ -67,30 +94,60 @@ class Simulator:
         return self._wind_now.copy()
 
     def step(self, u, n: int = 1) -> np.ndarray:
-        """Advance ``n`` physics steps holding input ``u``; returns the state (a view)."""
-        self._u[:] = _check_input(u)
+        """Advance ``n`` physics steps holding input ``u``; returns the state (a view).
+
+        Raises
+        ------
+        ValueError
+            If ``u`` does not have 4 channels or is not finite (nothing is changed then).
+        """
         pv = self.params.vector
-        for _ in range(n):
-            if self.wind is not None:
-                self._wind_now[:] = self.wind.velocity(self.t, self.x[0:3])
-            rk4_inplace(self.x, self._u, self._wind_now, pv, self.dt, 1, self._work)
-            self._steps += 1
-            self.t = self._steps * self.dt
+        dt = self.dt
+        at = self._wind_at
+        if self._wind is not None and at is None:  # a field that depends on position
+            self._u[:] = _check_input(u)
+            for _ in range(n):
+                self._wind_now[:] = self._wind.velocity(self.t, self.x[0:3])
+                rk4_inplace(self.x, self._u, self._wind_now, pv, dt, 1, self._work)
+                self._steps += 1
+                self.t = self._steps * dt
+            return self.x
+        if type(u) is not np.ndarray or u.shape != (N_INPUT,) or u.dtype != np.float64 \
+                or not u.flags.c_contiguous:
+            v = np.empty(N_INPUT)
+            v[:] = _check_input(u)
+            u = v
+        if at is None:
+            winds, stride = self._wind_hold, 0
+        else:
+            winds, stride = self._winds, 1
+            if winds.shape[0] < n:
+                winds = self._winds = np.zeros((n, 3))
+                self._winds_mv = memoryview(winds.reshape(-1))
+            mv = self._winds_mv  # float stores into a memoryview: no numpy per element
+            s = self._steps
+            k = 0
+            for j in range(n):
+                mv[k], mv[k + 1], mv[k + 2] = at((s + j) * dt)
+                k += 3
+        if not rk4_steps_inplace(self.x, u, self._u, winds, stride, pv, dt, n, self._work,
+                                 self._wind_now):
+            _check_input(u)  # raises, naming the problem
+        if n > 0:
+            self._steps += n
+            self.t = self._steps * dt
         return self.x
 
     def specific_force(self) -> np.ndarray:
         """Specific force in body axes (m/s^2) at the current state, as an accelerometer reads
         it: non-gravitational force over mass."""
-        from plant.vehicle import diagnostics
-
-        return diagnostics(self.x, self._u, self._wind_now, self.params.vector)[0:3]
+        evaluate(self.x, self._u, self._wind_now, self.params.vector, self._xdot, self._diag)
+        return self._diag[0:3].copy()
 
     def airspeed(self) -> float:
         """True airspeed (m/s) at the current state."""
-        from plant.vehicle import diagnostics
-
-        d = diagnostics(self.x, self._u, self._wind_now, self.params.vector)
-        return float(np.linalg.norm(d[DIAG_AIR_BODY:DIAG_AIR_BODY + 3]))
+        evaluate(self.x, self._u, self._wind_now, self.params.vector, self._xdot, self._diag)
+        return float(np.linalg.norm(self._diag[DIAG_AIR_BODY:DIAG_AIR_BODY + 3]))
 
 
 class BatchSimulator:

@@ -155,6 +155,30 @@ def rk4_inplace(x, u, wind_ned, p, dt, n_steps, work):
             x[i] /= nq
 
 
+@njit(cache=True, error_model="numpy")
+def rk4_steps_inplace(x, u_in, u, winds, stride, p, dt, n_steps, work, wind_now):
+    """``n_steps`` calls of :func:`rk4_inplace` (one step each) with the input ``u_in`` held and
+    a wind per step: ``winds[j * stride]`` (m/s NED) over step ``j``; ``stride`` 0 holds
+    ``winds[0]`` over every step. For :class:`plant.sim.Simulator`: one compiled call per
+    sensor period instead of one per physics step.
+
+    Returns False, changing nothing, if ``u_in`` (4,) is not finite; otherwise copies it into
+    ``u``, steps, leaves the last step's wind in ``wind_now`` (3,) and returns True.
+    """
+    for i in range(u_in.shape[0]):
+        if not np.isfinite(u_in[i]):
+            return False
+    for i in range(u_in.shape[0]):
+        u[i] = u_in[i]
+    for j in range(n_steps):
+        rk4_inplace(x, u, winds[j * stride], p, dt, 1, work)
+    if n_steps > 0:
+        last = winds[(n_steps - 1) * stride]
+        for i in range(3):
+            wind_now[i] = last[i]
+    return True
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def rk4_batch_inplace(xs, us, winds, ps, dt, n_steps):
     """Batched RK4: vehicle ``i`` is ``xs[i]`` with inputs ``us[i]``, wind ``winds[i]`` and

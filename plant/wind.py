@@ -7,6 +7,11 @@ Contract (RotorPy style): a wind is anything with
 - ``velocity_batch(t, pos_ned) -> ndarray (N, 3)``: the same for N positions ``(N, 3)`` at
   one time.
 
+Every model here is uniform in space (``uniform = True``) and also offers
+``velocity_tuple(t) -> (float, float, float)``: the same velocity as three floats, without
+arrays, for the simulator's 1 kHz physics step (`velocity` is built on it). A `Composite` is
+uniform when all its parts are.
+
 `NoWind`, `SteadyWind` and `StepGust` are pure functions of (t, position). `DrydenWind` is
 stateful: it runs discretised shaping filters forward in time and must be queried at
 non-decreasing ``t``; its output is a pure function of the seed and of ``t`` (not of how
@@ -51,12 +56,19 @@ class Wind(Protocol):
 
 
 def _vec3(name: str, value: Any) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
+    """A read-only copy of a finite 3-vector (the models keep float copies of it too)."""
+    arr = np.array(value, dtype=np.float64)
     if arr.shape != (3,):
         raise ValueError(f"{name} must have 3 components, got shape {arr.shape}")
     if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite, got {arr}")
+    arr.flags.writeable = False
     return arr
+
+
+def _floats3(arr: np.ndarray) -> tuple[float, float, float]:
+    a, b, c = arr.tolist()
+    return a, b, c
 
 
 def _real(name: str, value: Any) -> float:
@@ -83,27 +95,29 @@ def _n_points(pos_ned: np.ndarray) -> int:
 
 
 class _UniformWind:
-    """A wind the same everywhere in space: subclasses define `_at(t)`."""
+    """A wind the same everywhere in space: subclasses define `velocity_tuple(t)`."""
 
-    def _at(self, t: float) -> np.ndarray:
+    uniform = True
+
+    def velocity_tuple(self, t: float) -> tuple[float, float, float]:
+        """Air velocity NED (m/s) at time `t` (s) as three floats (`t` is not checked)."""
         raise NotImplementedError
 
     def velocity(self, t: float, pos_ned: np.ndarray | None = None) -> np.ndarray:
         """Air velocity NED (m/s) at time `t` (s); uniform, so `pos_ned` (m) is not used."""
-        return self._at(_check_t(t)).copy()
+        return np.array(self.velocity_tuple(_check_t(t)))
 
     def velocity_batch(self, t: float, pos_ned: np.ndarray) -> np.ndarray:
         """Air velocity NED (m/s), shape (N, 3), at time `t` (s) for positions (N, 3) (m)."""
-        return np.tile(self._at(_check_t(t)), (_n_points(pos_ned), 1))
+        return np.tile(np.array(self.velocity_tuple(_check_t(t))), (_n_points(pos_ned), 1))
 
 
 class NoWind(_UniformWind):
     """Still air: zero velocity everywhere, always."""
 
-    _ZERO = np.zeros(3)
-
-    def _at(self, t: float) -> np.ndarray:
-        return self._ZERO
+    def velocity_tuple(self, t: float) -> tuple[float, float, float]:
+        """Zero air velocity (m/s) at any time `t` (s)."""
+        return 0.0, 0.0, 0.0
 
     def __repr__(self) -> str:
         return "NoWind()"
@@ -120,9 +134,11 @@ class SteadyWind(_UniformWind):
 
     def __init__(self, vel_ned: Sequence[float] | np.ndarray) -> None:
         self.vel_ned = _vec3("vel_ned", vel_ned)
+        self._vel = _floats3(self.vel_ned)
 
-    def _at(self, t: float) -> np.ndarray:
-        return self.vel_ned
+    def velocity_tuple(self, t: float) -> tuple[float, float, float]:
+        """The constant air velocity NED (m/s) at any time `t` (s), as three floats."""
+        return self._vel
 
     def __repr__(self) -> str:
         return f"SteadyWind({self.vel_ned.tolist()})"
@@ -161,11 +177,14 @@ class StepGust(_UniformWind):
             if duration <= 0.0:
                 raise ValueError(f"duration must be positive, got {duration}")
         self.duration = duration
-        self.base = np.zeros(3) if base is None else _vec3("base", base)
+        self.base = _vec3("base", (0.0, 0.0, 0.0) if base is None else base)
         self._t_end = math.inf if duration is None else self.t_start + duration
+        self._gust = _floats3(self.vel_ned)
+        self._base = _floats3(self.base)
 
-    def _at(self, t: float) -> np.ndarray:
-        return self.vel_ned if self.t_start <= t < self._t_end else self.base
+    def velocity_tuple(self, t: float) -> tuple[float, float, float]:
+        """Air velocity NED (m/s) at time `t` (s) as three floats (`t` is not checked)."""
+        return self._gust if self.t_start <= t < self._t_end else self._base
 
     def __repr__(self) -> str:
         return (
@@ -188,9 +207,34 @@ class Composite:
             if not isinstance(wind, Wind):
                 raise ValueError(f"winds[{i}] is not a wind (needs velocity, velocity_batch)")
         self.winds = tuple(winds)
+        #: True when every part is uniform in space: then `velocity_tuple` is available
+        self.uniform = all(getattr(w, "uniform", False) is True for w in self.winds)
+        self._parts = tuple(w.velocity_tuple for w in self.winds) if self.uniform else ()
+
+    def velocity_tuple(self, t: float) -> tuple[float, float, float]:
+        """Sum of the winds' air velocities NED (m/s) at `t` (s) as three floats.
+
+        Only for a composite of uniform winds (``uniform`` True); `t` as the parts check it.
+
+        Raises
+        ------
+        ValueError
+            If a part is not uniform in space (use `velocity` with a position).
+        """
+        if not self.uniform:
+            raise ValueError("Composite.velocity_tuple needs winds that are uniform in space")
+        n = e = d = 0.0
+        for part in self._parts:
+            a, b, c = part(t)
+            n += a
+            e += b
+            d += c
+        return n, e, d
 
     def velocity(self, t: float, pos_ned: np.ndarray) -> np.ndarray:
         """Sum of the winds' air velocities NED (m/s) at `t` (s) and `pos_ned` (m)."""
+        if self.uniform:
+            return np.array(self.velocity_tuple(_check_t(t)))
         out = np.zeros(3)
         for wind in self.winds:
             out += wind.velocity(t, pos_ned)
@@ -314,6 +358,8 @@ class DrydenWind:
         On a missing or invalid parameter; the message names it.
     """
 
+    uniform = True
+
     def __init__(
         self,
         seed: int,
@@ -434,25 +480,32 @@ class DrydenWind:
             self._k += 1
         return min(max(s - k, 0.0), 1.0)
 
-    def _at(self, t: float) -> np.ndarray:
-        t = _check_t(t)
-        if t < 0.0:
+    def velocity_tuple(self, t: float) -> tuple[float, float, float]:
+        """Turbulent air velocity NED (m/s) at time `t` (s) as three floats.
+
+        Raises
+        ------
+        ValueError
+            If `t` is not finite, negative, or earlier than the previous query.
+        """
+        if not 0.0 <= t < math.inf:
+            t = _check_t(t)
             raise ValueError(f"t must be non-negative, got {t}")
         f = self._advance_to(t)
         (a0, a1, a2), (b0, b1, b2) = self._y0, self._y1
-        return np.array((a0 + f * (b0 - a0), a1 + f * (b1 - a1), a2 + f * (b2 - a2)))
+        return a0 + f * (b0 - a0), a1 + f * (b1 - a1), a2 + f * (b2 - a2)
 
     def velocity(self, t: float, pos_ned: np.ndarray | None = None) -> np.ndarray:
         """Turbulent air velocity NED (m/s) at time `t` (s), non-decreasing between calls."""
-        return self._at(t)
+        return np.array(self.velocity_tuple(_check_t(t)))
 
     def velocity_batch(self, t: float, pos_ned: np.ndarray) -> np.ndarray:
         """Turbulent air velocity NED (m/s), (N, 3), at time `t` (s); uniform over (N, 3) (m)."""
-        return np.tile(self._at(t), (_n_points(pos_ned), 1))
+        return np.tile(self.velocity(t), (_n_points(pos_ned), 1))
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Velocities NED (m/s), shape (M, 3), at the non-decreasing times `t` (s), shape (M,)."""
-        return np.array([self._at(ti) for ti in np.asarray(t, dtype=np.float64).ravel()])
+        return np.array([self.velocity(ti) for ti in np.asarray(t, dtype=np.float64).ravel()])
 
     def __repr__(self) -> str:
         return (

@@ -230,3 +230,17 @@ def test_bad_inputs_are_rejected():
         sim.step([np.nan, 0, 0, 0])
     with pytest.raises(ValueError, match="4 channels"):
         sim.step([0.5, 0, 0])
+
+
+def test_step_input_forms_and_a_rejected_input_changes_nothing():
+    tr = trim(PARAMS)
+    a, b = Simulator(PARAMS, tr.x), Simulator(PARAMS, tr.x)
+    a.step(tr.u, 4)
+    b.step(list(tr.u), 4)  # any array_like of 4 channels, converted
+    assert np.array_equal(a.x, b.x)
+    x, t = a.x.copy(), a.t
+    with pytest.raises(ValueError, match="not finite"):
+        a.step(np.array([tr.u[0], np.inf, 0.0, 0.0]), 4)
+    assert np.array_equal(a.x, x) and a.t == t
+    a.step(tr.u, 0)
+    assert np.array_equal(a.x, x) and a.t == t

@@ -354,3 +354,73 @@ def test_time_must_not_go_backwards() -> None:
     suite.gps(1.0, ZERO, ZERO)
     with pytest.raises(ValueError, match="earlier"):
         suite.gps(0.5, ZERO, ZERO)
+
+
+def test_sample_equals_imu_truth_and_gps_from_the_state_parts() -> None:
+    """The hot path (`sample`, from the plant state) and the checked per-sensor methods run
+    the same models: the same seed and inputs give identical readings."""
+    from plant.frames import dcm
+
+    config = SensorConfig(gps_delay_s=0.05)
+    hot, parts = SensorSuite(config, HOME, seed=5), SensorSuite(config, HOME, seed=5)
+    rng = np.random.default_rng(2)
+    x = np.zeros(17)
+    x[6] = 1.0
+    fixes = 0
+    for k in range(400):
+        t = k * IMU_DT
+        x[0:6] += rng.normal(scale=0.05, size=6)
+        x[6:10] += rng.normal(scale=0.01, size=4)
+        x[6:10] /= np.linalg.norm(x[6:10])
+        x[10:13] = rng.normal(scale=0.3, size=3)
+        force = rng.normal(size=3) + AT_REST
+        wind = rng.normal(size=3)
+        imu, truth, fix = hot.sample(t, x, force, wind)
+        vel = truth.vel_ned
+        np.testing.assert_allclose(vel, dcm(x[6:10]) @ x[3:6], rtol=0, atol=1e-14)
+        for a, b in ((imu, parts.imu(t, x[6:10], x[10:13], force, x[0:3], vel)),
+                     (truth, parts.truth(t, x[6:10], x[10:13], x[0:3], vel, force, wind))):
+            assert type(a) is type(b)
+            for name in a.__slots__:
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        fix2 = parts.gps(t, x[0:3], vel)
+        assert (fix is None) == (fix2 is None)
+        if fix is not None:
+            fixes += 1
+            for name in fix.__slots__:
+                np.testing.assert_array_equal(getattr(fix, name), getattr(fix2, name))
+    assert fixes == 15  # 0.1 s .. 1.5 s (the fix due at 0 has no delayed truth yet)
+    np.testing.assert_array_equal(hot.accel_bias, parts.accel_bias)
+    np.testing.assert_array_equal(hot.gyro_bias, parts.gyro_bias)
+
+
+def test_sample_rejects_bad_inputs_naming_them_and_changes_nothing() -> None:
+    suite, twin = _noiseless(), _noiseless()
+    x = np.zeros(17)
+    x[6] = 1.0
+    with pytest.raises(ValueError, match="x must have shape"):
+        suite.sample(0.0, np.zeros(13), AT_REST, ZERO)
+    with pytest.raises(ValueError, match="wind_ned must have shape"):
+        suite.sample(0.0, x, AT_REST, np.zeros(2))
+    bad = x.copy()
+    bad[4] = math.nan
+    with pytest.raises(ValueError, match="x must be finite"):
+        suite.sample(0.0, bad, AT_REST, ZERO)
+    with pytest.raises(ValueError, match="specific_force_body must be finite"):
+        suite.sample(0.0, x, np.array([0.0, math.inf, 0.0]), ZERO)
+    bad = x.copy()
+    bad[6] = 2.0
+    with pytest.raises(ValueError, match="quat"):
+        suite.sample(0.0, bad, AT_REST, ZERO)
+    # lists and non-contiguous arrays are converted
+    wide = np.zeros((17, 2))
+    wide[:, 0] = x
+    a = suite.sample(0.0, wide[:, 0], list(AT_REST), [0.0, 0.0, 0.0])
+    b = twin.sample(0.0, x, AT_REST, ZERO)
+    assert a[0].time_s == b[0].time_s
+    np.testing.assert_array_equal(a[0].accel, b[0].accel)
+    np.testing.assert_array_equal(a[1].quat, b[1].quat)
+    with pytest.raises(ValueError, match="earlier"):
+        suite.sample(-1.0, x, AT_REST, ZERO)
+    imu, truth, _ = suite.sample(1.0, x, AT_REST, ZERO, truth=False)
+    assert truth is None and imu.time_s == 1.0

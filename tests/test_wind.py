@@ -211,3 +211,46 @@ def test_wind_from_config_builds_each_type() -> None:
 def test_wind_from_config_rejects_bad_tables_naming_the_key(config: dict, key: str) -> None:
     with pytest.raises(ValueError, match=key):
         wind_from_config(config)
+
+
+def test_velocity_tuple_is_velocity_and_the_simulator_reads_it_bit_for_bit() -> None:
+    from plant.params import load_params
+    from plant.sim import Simulator
+    from plant.trim import trim
+
+    def make():
+        return Composite(SteadyWind([0.5, -0.2, 0.1]), StepGust(0.05, [2.0, 1.0, 0.0]),
+                         _dryden(seed=8, dt=0.0025))
+
+    a, b = make(), make()
+    assert a.uniform and not Composite(SteadyWind([1, 0, 0]), _Positional()).uniform
+    for k in range(400):
+        t = k * 1e-3
+        assert a.velocity_tuple(t) == tuple(b.velocity(t, ORIGIN).tolist())
+    with pytest.raises(ValueError, match="uniform"):
+        Composite(_Positional()).velocity_tuple(0.0)
+    # the simulator's one-call path (velocity_tuple) against the per-step path (velocity)
+    params = load_params()
+    tr = trim(params)
+    fast = Simulator(params, tr.x, wind=make())
+    slow = Simulator(params, tr.x, wind=_Positional(make()))
+    for k in range(30):
+        u = tr.u + 0.05 * math.sin(k)
+        fast.step(u, 4)
+        slow.step(u, 4)
+        assert np.array_equal(fast.x, slow.x) and np.array_equal(fast.wind_ned, slow.wind_ned)
+        np.testing.assert_array_equal(fast.specific_force(), slow.specific_force())
+    assert fast.t == slow.t
+
+
+class _Positional:
+    """A wind read only through velocity(t, pos) (not marked uniform)."""
+
+    def __init__(self, inner=None) -> None:
+        self.inner = inner
+
+    def velocity(self, t, pos_ned):
+        return self.inner.velocity(t, pos_ned) if self.inner else np.zeros(3)
+
+    def velocity_batch(self, t, pos_ned):
+        return np.tile(self.velocity(t, pos_ned), (len(pos_ned), 1))

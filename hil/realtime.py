@@ -1,0 +1,50 @@
+"""Real-time scheduling of a HIL process (``--rt-priority``), as PX4 runs its own threads on
+Linux: ``SCHED_FIFO`` at a chosen priority, so that a 250 Hz loop is not queued behind other
+work on a busy machine. It needs root or ``CAP_SYS_NICE`` (in Docker: ``cap_add: [SYS_NICE]``);
+without them the process says so and carries on at normal priority.
+
+The kernel's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by default)
+still leaves the rest of the machine 5 % of each core if a real-time loop ever spun; ours block
+in ``select`` between periods and busy-wait at most ``hil.plant_process.SPIN_S`` per period.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import os
+
+__all__ = ["apply_priority", "settle"]
+
+log = logging.getLogger(__name__)
+
+
+def apply_priority(priority: int | None, name: str) -> str:
+    """Put the calling process under ``SCHED_FIFO`` at ``priority`` (1..99); None: leave it.
+
+    Returns a short description of the scheduling now in force, for the start-up log line.
+
+    Raises
+    ------
+    ValueError
+        If the priority is outside 1..99.
+    """
+    if priority is None:
+        return "normal scheduling"
+    if not 1 <= priority <= 99:
+        raise ValueError(f"--rt-priority must be 1..99 (SCHED_FIFO), got {priority}")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        log.warning("%s: cannot use SCHED_FIFO priority %d (%s): needs root or CAP_SYS_NICE; "
+                    "running at normal priority", name, priority, exc)
+        return "normal scheduling (SCHED_FIFO refused)"
+    return f"SCHED_FIFO priority {priority}"
+
+
+def settle() -> None:
+    """After start-up: collect once and freeze what start-up built (numba, scipy, pymavlink's
+    tables), so that the garbage collector never scans it again during the flight and its pauses
+    stay short."""
+    gc.collect()
+    gc.freeze()

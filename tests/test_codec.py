@@ -1,0 +1,189 @@
+"""hil.codec against pymavlink: the same bytes out, the same messages in, the same counters."""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import struct
+
+import pytest
+
+from hil.codec import codec_for, decode_frames
+from hil.link import Link
+from hil.wire import mavlink2
+
+pytestmark = pytest.mark.timeout(120)
+
+_INT_RANGES = {
+    "uint8_t": (0, 2**8 - 1), "int8_t": (-(2**7), 2**7 - 1),
+    "uint16_t": (0, 2**16 - 1), "int16_t": (-(2**15), 2**15 - 1),
+    "uint32_t": (0, 2**32 - 1), "int32_t": (-(2**31), 2**31 - 1),
+    "uint64_t": (0, 2**64 - 1), "int64_t": (-(2**63), 2**63 - 1),
+    "uint8_t_mavlink_version": (0, 255),
+}  # fmt: skip
+
+
+def _value(rng: random.Random, ftype: str, zero: bool):
+    if zero:  # zeros exercise MAVLink 2's cut of trailing zero bytes
+        return 0.0 if ftype in ("float", "double") else 0
+    if ftype in ("float", "double"):
+        v = rng.choice([rng.uniform(-1e3, 1e3), rng.uniform(-1, 1), math.nan, 1e30])
+        return struct.unpack("<f", struct.pack("<f", v))[0] if ftype == "float" else v
+    lo, hi = _INT_RANGES[ftype]
+    return rng.randint(lo, hi)
+
+
+def random_message(cls, rng: random.Random):
+    """An instance of ``cls`` with random fields (some all-zero tails)."""
+    args = []
+    zero_tail = rng.random() < 0.3
+    n = len(cls.fieldnames)
+    for i, (name, ftype) in enumerate(zip(cls.fieldnames, cls.fieldtypes, strict=True)):
+        zero = zero_tail and i > n // 2
+        length = cls.array_lengths[cls.ordered_fieldnames.index(name)]
+        if length:
+            args.append([_value(rng, ftype, zero) for _ in range(length)])
+        else:
+            args.append(_value(rng, ftype, zero))
+    return cls(*args)
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b))
+
+
+CODEC_CLASSES = [cls for cls in mavlink2.mavlink_map.values() if "char" not in cls.fieldtypes]
+
+
+def test_codec_covers_the_simulator_and_telemetry_messages():
+    names = {cls.msgname for cls in CODEC_CLASSES}
+    for name in ("HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION", "HIL_ACTUATOR_CONTROLS",
+                 "HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT",
+                 "LOCAL_POSITION_NED", "SERVO_OUTPUT_RAW", "COMMAND_LONG", "COMMAND_ACK"):
+        assert name in names and codec_for(mavlink2.mavlink_map[
+            getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")].id) is not None
+    assert codec_for(mavlink2.MAVLINK_MSG_ID_STATUSTEXT) is None  # char[]: pymavlink's
+    assert codec_for(60_000) is None  # unknown id
+
+
+@pytest.mark.parametrize("cls", CODEC_CLASSES, ids=lambda c: c.msgname)
+def test_encode_equals_pymavlink_pack_and_decode_equals_pymavlink_decode(cls):
+    rng = random.Random(cls.id)
+    codec = codec_for(cls.id)
+    ref = mavlink2.MAVLink(None, srcSystem=7, srcComponent=42)
+    reader = mavlink2.MAVLink(None, srcSystem=255, srcComponent=0)
+    for k in range(20):
+        msg = random_message(cls, rng)
+        ref.seq = (k * 37) % 256
+        seq = ref.seq
+        want = msg.pack(ref)
+        got = codec.encode(codec.fields_of(msg), seq, 7, 42)
+        assert got == want, f"{cls.msgname}: {got.hex()} != {want.hex()}"
+        msgs, taken = decode_frames(got)
+        assert taken == len(got) and len(msgs) == 1
+        mine, theirs = msgs[0], reader.decode(bytearray(want))
+        assert mine.get_type() == theirs.get_type() == cls.msgname
+        for name in cls.fieldnames:
+            assert _same(getattr(mine, name), getattr(theirs, name)), name
+        assert (mine.get_srcSystem(), mine.get_srcComponent(), mine.get_seq()) == (7, 42, seq)
+        assert bytes(mine.get_msgbuf()) == want and mine.get_crc() == theirs.get_crc()
+
+
+def test_decode_stops_at_what_it_does_not_take():
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    hb = mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav)
+    text = mavlink2.MAVLink_statustext_message(6, b"hello").pack(mav)
+    bad = bytearray(hb)
+    bad[-1] ^= 0xFF
+    for tail in (text, bytes(bad), hb[:-1], b"\x00garbage", b"\xfe\x09" + bytes(15)):
+        msgs, taken = decode_frames(hb + hb + tail)
+        assert len(msgs) == 2 and taken == 2 * len(hb), tail
+
+
+def _stream(rng: random.Random) -> list[bytes]:
+    """Chunks of a link's byte stream: valid frames of many types, with corrupt, truncated,
+    unknown, MAVLink 1 and char[] frames among them, cut at random places."""
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav1 = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    pieces = []
+    for _ in range(400):
+        r = rng.random()
+        if r < 0.05:
+            pieces.append(mavlink2.MAVLink_statustext_message(4, b"text").pack(mav))
+        elif r < 0.08:
+            pieces.append(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(
+                mav1, force_mavlink1=True))
+        else:
+            frame = bytearray(random_message(rng.choice(CODEC_CLASSES), rng).pack(mav))
+            r = rng.random()
+            if r < 0.05:
+                frame[rng.randrange(1, len(frame))] ^= 1 << rng.randrange(8)
+            elif r < 0.08:
+                frame = frame[: rng.randrange(1, len(frame))]
+            elif r < 0.1:
+                frame[7] = 0xFF  # unknown id
+            pieces.append(bytes(frame))
+        if rng.random() < 0.02:
+            pieces.append(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 30))))
+    data = b"".join(pieces)
+    cuts = sorted(rng.sample(range(1, len(data)), 120))
+    return [data[a:b] for a, b in zip([0, *cuts], [*cuts, len(data)], strict=True)]
+
+
+def _udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_link_fast_and_pymavlink_decoding_give_the_same_messages_and_counters(seed):
+    """Link.fast_decode is only a faster way to the same result, bad input included."""
+    chunks = _stream(random.Random(seed))
+    results = []
+    for fast in (True, False):
+        link = Link(f"udpin:127.0.0.1:{_udp_port()}", name=f"fast={fast}", validator=None)
+        link.fast_decode = fast
+        out: list = []
+        try:
+            for chunk in chunks:
+                link._feed(chunk, out)
+            link._flush_parser_at_eof()
+            counts = link.counters()
+        finally:
+            link.close()
+        results.append(([(m.get_type(), bytes(m.get_msgbuf())) for m in out], counts))
+    (fast_msgs, fast_counts), (slow_msgs, slow_counts) = results
+    assert fast_msgs == slow_msgs
+    assert fast_counts == slow_counts
+    assert len(fast_msgs) > 250
+
+
+def test_send_fields_writes_what_send_writes():
+    """The hot path (fields, no message object) and send(msg) put the same frame on the wire,
+    and share the link's sequence numbers."""
+    written: list[bytes] = []
+
+    class Capture(Link):
+        def write(self, buf):  # noqa: D102 - capture instead of a transport
+            written.append(bytes(buf))
+
+    link = Capture(f"udpin:127.0.0.1:{_udp_port()}", source_system=1, source_component=51)
+    try:
+        codec = codec_for(mavlink2.MAVLINK_MSG_ID_HIL_SENSOR)
+        fields = (5, 0.1, 0.2, -9.8, 0.0, 0.0, 0.0, 0.2, 0.0, 0.4, 1013.0, 0.0, 10.0, 15.0,
+                  7681, 0)  # fmt: skip
+        link.send(codec.cls(*fields))
+        link.send_fields(codec, fields)
+        ref = mavlink2.MAVLink(None, srcSystem=1, srcComponent=51)
+        assert written[0] == codec.cls(*fields).pack(ref)
+        ref.seq += 1
+        assert written[1] == codec.cls(*fields).pack(ref)
+        assert link.mav.seq == 2
+        assert not link.send_fields(codec, (-1, *fields[1:]))  # time_usec negative: uint64
+        assert link.counters()["tx_dropped"] == 1
+    finally:
+        link.close()
