@@ -677,15 +677,11 @@ class Estimator:
         if dt > 0.0:
             # stationarity: mean square deviation of gyro and accel from their 1 s means
             beta = dt / (1.0 + dt)
-            lp = self._imu_lp
-            d0, d1, d2 = gx - lp[0], gy - lp[1], gz - lp[2]
-            d3, d4, d5 = ax - lp[3], ay - lp[4], az - lp[5]
-            lp[0] += beta * d0
-            lp[1] += beta * d1
-            lp[2] += beta * d2
-            lp[3] += beta * d3
-            lp[4] += beta * d4
-            lp[5] += beta * d5
+            l0, l1, l2, l3, l4, l5 = self._imu_lp
+            d0, d1, d2 = gx - l0, gy - l1, gz - l2
+            d3, d4, d5 = ax - l3, ay - l4, az - l5
+            self._imu_lp = [l0 + beta * d0, l1 + beta * d1, l2 + beta * d2,
+                            l3 + beta * d3, l4 + beta * d4, l5 + beta * d5]
             self._dev_g += beta * (d0 * d0 + d1 * d1 + d2 * d2 - self._dev_g)
             self._dev_a += beta * (d3 * d3 + d4 * d4 + d5 * d5 - self._dev_a)
             static = self._dev_g < self._static_g2 and self._dev_a < self._static_a2
@@ -764,26 +760,23 @@ class Estimator:
             qv *= qv
             qb = self._bias_rw2 * dt
             h, k, hq = dt, -0.5 * dt * dt, 0.5 * dt * qv
+            hhq = 0.5 * h * hq
             for x, p, acc in (
                 (self._xn, self._pn, r00 * ax + r01 * ay + r02 * az),
                 (self._xe, self._pe, r10 * ax + r11 * ay + r12 * az),
                 (self._xd, self._pd, r20 * ax + r21 * ay + r22 * az + g),
             ):
-                acc -= x[2]
-                x[0] += (x[1] + 0.5 * acc * h) * h
-                x[1] += acc * h
+                x0, x1, x2 = x
+                acc -= x2
+                x[0], x[1] = x0 + (x1 + 0.5 * acc * h) * h, x1 + acc * h
                 p00, p01, p02, p11, p12, p22 = p
                 u1 = p01 + h * p11 + k * p12
                 u2 = p02 + h * p12 + k * p22
                 w1 = p11 - h * p12
                 w2 = p12 - h * p22
                 # F P F^T + qv G G^T, F = [[1, h, k], [0, 1, -h], [0, 0, 1]], G = (h/2, 1, 0)
-                p[0] = p00 + h * p01 + k * p02 + h * u1 + k * u2 + 0.5 * h * hq
-                p[1] = p01 - h * p02 + h * w1 + k * w2 + hq
-                p[2] = u2
-                p[3] = w1 - h * w2 + qv
-                p[4] = w2
-                p[5] = p22 + qb
+                p[:] = (p00 + h * p01 + k * p02 + h * u1 + k * u2 + hhq,
+                        p01 - h * p02 + h * w1 + k * w2 + hq, u2, w1 - h * w2 + qv, w2, p22 + qb)
 
         if self._aligned:
             if not self._converged:
@@ -1024,6 +1017,26 @@ class Estimator:
             ``pos_std_m`` (horizontal), ``gps_resets``, ``baro_resets``; ``stationary`` (the
             high static gains are in use); and ``rejected`` (counts by reason).
         """
+        checks, pos_std = self._checks(now_s)
+        out: dict[str, Any] = dict(checks)
+        out["healthy"] = all(checks.values())
+        out.update(
+            stationary=self._static,
+            time_s=self._t if self._t is not None else math.nan,
+            tilt_residual_deg=math.degrees(self._tilt_res),
+            heading_residual_deg=math.degrees(self._head_res),
+            baro_test_ratio=self._baro_ratio,
+            gps_pos_test_ratio=self._gps_pos_ratio,
+            gps_vel_test_ratio=self._gps_vel_ratio,
+            pos_std_m=pos_std,
+            gps_resets=self.gps_resets,
+            baro_resets=self.baro_resets,
+            rejected=self.rejected,
+        )
+        return out
+
+    def _checks(self, now_s: float | None) -> tuple[dict[str, bool], float]:
+        """The boolean checks of `health` and the horizontal position standard deviation."""
         c = self.config
         now = self._t_seen if now_s is None else float(now_s)
         if not math.isfinite(now):
@@ -1047,27 +1060,12 @@ class Estimator:
                 and self._baro_reject_since is None
             ),
         }
-        out: dict[str, Any] = dict(checks)
-        out["healthy"] = all(checks.values())
-        out.update(
-            stationary=self._static,
-            time_s=self._t if self._t is not None else math.nan,
-            tilt_residual_deg=math.degrees(self._tilt_res),
-            heading_residual_deg=math.degrees(self._head_res),
-            baro_test_ratio=self._baro_ratio,
-            gps_pos_test_ratio=self._gps_pos_ratio,
-            gps_vel_test_ratio=self._gps_vel_ratio,
-            pos_std_m=pos_std,
-            gps_resets=self.gps_resets,
-            baro_resets=self.baro_resets,
-            rejected=self.rejected,
-        )
-        return out
+        return checks, pos_std
 
     @property
     def healthy(self) -> bool:
         """True when every check of `health` passes (at the latest IMU time)."""
-        return bool(self.health()["healthy"])
+        return all(self._checks(None)[0].values())
 
 
 class FlightControllerEstimator:

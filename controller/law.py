@@ -28,9 +28,11 @@ ATT_STATE_NAMES = ("phi_err", "theta_err", "psi_err", "p", "q", "r",
                    "int_phi_err", "int_theta_err", "int_psi_err")
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Estimate:
-    """Vehicle state as the flight controller knows it (NED, body FRD, SI)."""
+    """Vehicle state as the flight controller knows it (NED, body FRD, SI). Built at every
+    estimator step, so not frozen (a frozen dataclass takes four times longer to build): do
+    not modify one."""
 
     t: float
     pos_ned: np.ndarray
@@ -141,93 +143,128 @@ class PidAttitude(StateFeedbackAttitude):
 MODES = ("idle", "fly", "attitude")
 _MODE_CODE = {"idle": 0, "fly": 1, "attitude": 2}
 
+# Layout of the per-vehicle state row of the kernel (one float64 row per vehicle).
+_XI, _VEL_INT, _VZ_INT, _SATURATED, _ATT_SP, _U, _SAT = 0, 3, 5, 6, 9, 12, 16
+N_LAW_STATE = 20
+# Layout of the configuration vector: outer-loop gains (OuterLoopGains order), hover throttle,
+# gravity, dt, integrator limit, K (3 x 9, row major), vane trim (3), drives (3 x 3, 0/1).
+_C_HOVER, _C_G, _C_DT, _C_INT_LIMIT, _C_K, _C_TRIM, _C_DRIVES = 10, 11, 12, 13, 14, 41, 44
+N_LAW_CONFIG = 53
+
 
 @njit(cache=True, error_model="numpy")
-def _law_kernel(pos, vel, quat, rates, tpos, tyaw, mode, lim, og, K, trim, drives, int_limit,
-                hover, g0, dt, xi, vel_int, vz_int, saturated, u, sat, att_sp):
-    """The control law for N vehicles (state arrays updated in place). ``lim`` = (max climb,
-    max descent, max speed) m/s; ``og`` = outer-loop gains in OuterLoopGains order."""
+def _law_vehicle(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent, max_speed,
+                 cfg, st):
+    """The control law for one vehicle: the one implementation, behind both
+    :meth:`FlightControlLaw.update` (called from Python) and :func:`_law_kernel` (N vehicles).
+
+    ``pos``, ``vel``, ``rates``, ``tpos`` (3,), ``quat`` (4,) and ``tyaw`` the inputs (float32,
+    float64 or integer vectors, read as float64); ``mode`` a :data:`_MODE_CODE`; speeds m/s; ``cfg``
+    the configuration vector and ``st`` the vehicle's state row (integrators, saturation, tilt
+    setpoints in; commands out, updated in place; layouts above). Returns the commands
+    (throttle, roll, pitch, yaw)."""
+    if (pos.shape[0] != 3 or vel.shape[0] != 3 or quat.shape[0] != 4 or rates.shape[0] != 3
+            or tpos.shape[0] != 3):
+        raise ValueError("control law: position, velocity, rates and target need 3 components,"
+                         " the quaternion 4")
     pos_p, vel_p, vel_i, alt_p, vz_p, vz_i, max_tilt, max_az, clearance, tilt_rate = (
-        og[0], og[1], og[2], og[3], og[4], og[5], og[6], og[7], og[8], og[9])
+        cfg[0], cfg[1], cfg[2], cfg[3], cfg[4], cfg[5], cfg[6], cfg[7], cfg[8], cfg[9])
+    hover, g0, dt, int_limit = cfg[_C_HOVER], cfg[_C_G], cfg[_C_DT], cfg[_C_INT_LIMIT]
     slew = tilt_rate * dt
+    f64 = np.float64  # (numba's float() keeps a float32 a float32)
+    pn, pe, pd = f64(pos[0]), f64(pos[1]), f64(pos[2])
+    veln, vele, veld = f64(vel[0]), f64(vel[1]), f64(vel[2])
+    wx, wy, wz = f64(rates[0]), f64(rates[1]), f64(rates[2])
+    tn, te, td = f64(tpos[0]), f64(tpos[1]), f64(tpos[2])
+    qw, qx, qy, qz = f64(quat[0]), f64(quat[1]), f64(quat[2]), f64(quat[3])
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    sp = min(1.0, max(-1.0, 2.0 * (qw * qy - qz * qx)))
+    pitch = math.asin(sp)
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    airborne = -pd > clearance
+    # altitude loop: NED down error -> climb rate setpoint -> vertical acceleration
+    vz_sp = min(max_descent, max(-max_climb, alt_p * (td - pd)))
+    evz = vz_sp - veld
+    if airborne:
+        st[_VZ_INT] = min(2.0, max(-2.0, st[_VZ_INT] + evz * dt))
+    a_down = min(max_az, max(-max_az, vz_p * evz + vz_i * st[_VZ_INT]))
+    # horizontal loops: position -> velocity -> acceleration -> tilt setpoint
+    an = 0.0
+    ae = 0.0
+    if mode == 1 and airborne:
+        vn = pos_p * (tn - pn)
+        ve = pos_p * (te - pe)
+        spd = math.sqrt(vn * vn + ve * ve)
+        if spd > max_speed:
+            vn *= max_speed / spd
+            ve *= max_speed / spd
+        en = vn - veln
+        ee = ve - vele
+        st[_VEL_INT] = min(3.0, max(-3.0, st[_VEL_INT] + en * dt))
+        st[_VEL_INT + 1] = min(3.0, max(-3.0, st[_VEL_INT + 1] + ee * dt))
+        an = vel_p * en + vel_i * st[_VEL_INT]
+        ae = vel_p * ee + vel_i * st[_VEL_INT + 1]
+    cy = math.cos(yaw)
+    sy = math.sin(yaw)
+    a_fwd = cy * an + sy * ae
+    a_right = -sy * an + cy * ae
+    g_eff = g0 - a_down
+    theta_sp = min(max_tilt, max(-max_tilt, -math.atan2(a_fwd, g_eff)))
+    phi_sp = min(max_tilt, max(-max_tilt, math.atan2(a_right * math.cos(theta_sp), g_eff)))
+    # slew-limit the tilt setpoints (the previous ones are kept in the state): a step of the
+    # outer loops must not drive the vanes into their stops
+    phi_sp = min(st[_ATT_SP] + slew, max(st[_ATT_SP] - slew, phi_sp))
+    theta_sp = min(st[_ATT_SP + 1] + slew, max(st[_ATT_SP + 1] - slew, theta_sp))
+    yaw_sp = f64(tyaw)
+    # attitude loop: u = trim + K x, x = [attitude - setpoint, rates, integrals]
+    e0 = roll - phi_sp
+    e1 = pitch - theta_sp
+    e2 = (yaw - yaw_sp + math.pi) % (2.0 * math.pi) - math.pi
+    if airborne:
+        for j in range(3):
+            blocked = False
+            for k in range(3):
+                if cfg[_C_DRIVES + 3 * k + j] != 0.0 and st[_SATURATED + k] != 0.0:
+                    blocked = True
+            if not blocked:
+                e = e0 if j == 0 else (e1 if j == 1 else e2)
+                st[_XI + j] = min(int_limit, max(-int_limit, st[_XI + j] + e * dt))
+    for k in range(3):
+        r = _C_K + 9 * k
+        v = (cfg[_C_TRIM + k] + cfg[r] * e0 + cfg[r + 1] * e1 + cfg[r + 2] * e2
+             + cfg[r + 3] * wx + cfg[r + 4] * wy + cfg[r + 5] * wz
+             + cfg[r + 6] * st[_XI] + cfg[r + 7] * st[_XI + 1] + cfg[r + 8] * st[_XI + 2])
+        s = 1.0 if abs(v) >= 1.0 else 0.0
+        st[_SATURATED + k] = s
+        st[_SAT + k + 1] = s
+        st[_U + k + 1] = min(1.0, max(-1.0, v))
+    # throttle: thrust ~ throttle^2 about hover; divide out the tilt
+    tilt_cos = max(0.5, math.cos(roll) * math.cos(pitch))
+    ratio = max(0.0, (g0 - a_down) / g0 / tilt_cos)
+    thr = hover * math.sqrt(ratio)
+    st[_SAT] = 1.0 if thr >= 1.0 else 0.0
+    st[_U] = min(1.0, max(0.0, thr))
+    st[_ATT_SP] = phi_sp
+    st[_ATT_SP + 1] = theta_sp
+    st[_ATT_SP + 2] = yaw_sp
+    return st[_U], st[_U + 1], st[_U + 2], st[_U + 3]
+
+
+@njit(cache=True, error_model="numpy")
+def _law_kernel(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent, max_speed, cfg,
+                st):
+    """:func:`_law_vehicle` for N vehicles (arrays with a leading axis N, ``st`` (N, 20))."""
     for i in range(pos.shape[0]):
-        qw, qx, qy, qz = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
-        roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-        sp = min(1.0, max(-1.0, 2.0 * (qw * qy - qz * qx)))
-        pitch = math.asin(sp)
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        airborne = -pos[i, 2] > clearance
-        # altitude loop: NED down error -> climb rate setpoint -> vertical acceleration
-        vz_sp = min(lim[1], max(-lim[0], alt_p * (tpos[i, 2] - pos[i, 2])))
-        evz = vz_sp - vel[i, 2]
-        if airborne:
-            vz_int[i] = min(2.0, max(-2.0, vz_int[i] + evz * dt))
-        a_down = min(max_az, max(-max_az, vz_p * evz + vz_i * vz_int[i]))
-        # horizontal loops: position -> velocity -> acceleration -> tilt setpoint
-        an = 0.0
-        ae = 0.0
-        if mode == 1 and airborne:
-            vn = pos_p * (tpos[i, 0] - pos[i, 0])
-            ve = pos_p * (tpos[i, 1] - pos[i, 1])
-            spd = math.sqrt(vn * vn + ve * ve)
-            if spd > lim[2]:
-                vn *= lim[2] / spd
-                ve *= lim[2] / spd
-            en = vn - vel[i, 0]
-            ee = ve - vel[i, 1]
-            vel_int[i, 0] = min(3.0, max(-3.0, vel_int[i, 0] + en * dt))
-            vel_int[i, 1] = min(3.0, max(-3.0, vel_int[i, 1] + ee * dt))
-            an = vel_p * en + vel_i * vel_int[i, 0]
-            ae = vel_p * ee + vel_i * vel_int[i, 1]
-        cy = math.cos(yaw)
-        sy = math.sin(yaw)
-        a_fwd = cy * an + sy * ae
-        a_right = -sy * an + cy * ae
-        g_eff = g0 - a_down
-        theta_sp = min(max_tilt, max(-max_tilt, -math.atan2(a_fwd, g_eff)))
-        phi_sp = min(max_tilt, max(-max_tilt, math.atan2(a_right * math.cos(theta_sp), g_eff)))
-        # slew-limit the tilt setpoints (the previous ones are kept in att_sp): a step of the
-        # outer loops must not drive the vanes into their stops
-        phi_sp = min(att_sp[i, 0] + slew, max(att_sp[i, 0] - slew, phi_sp))
-        theta_sp = min(att_sp[i, 1] + slew, max(att_sp[i, 1] - slew, theta_sp))
-        yaw_sp = tyaw[i]
-        # attitude loop: u = trim + K x, x = [attitude - setpoint, rates, integrals]
-        e0 = roll - phi_sp
-        e1 = pitch - theta_sp
-        e2 = (yaw - yaw_sp + math.pi) % (2.0 * math.pi) - math.pi
-        if airborne:
-            for j in range(3):
-                blocked = False
-                for k in range(3):
-                    if drives[k, j] and saturated[i, k]:
-                        blocked = True
-                if not blocked:
-                    e = e0 if j == 0 else (e1 if j == 1 else e2)
-                    xi[i, j] = min(int_limit, max(-int_limit, xi[i, j] + e * dt))
-        for k in range(3):
-            v = (trim[k] + K[k, 0] * e0 + K[k, 1] * e1 + K[k, 2] * e2
-                 + K[k, 3] * rates[i, 0] + K[k, 4] * rates[i, 1] + K[k, 5] * rates[i, 2]
-                 + K[k, 6] * xi[i, 0] + K[k, 7] * xi[i, 1] + K[k, 8] * xi[i, 2])
-            saturated[i, k] = abs(v) >= 1.0
-            sat[i, k + 1] = saturated[i, k]
-            u[i, k + 1] = min(1.0, max(-1.0, v))
-        # throttle: thrust ~ throttle^2 about hover; divide out the tilt
-        tilt_cos = max(0.5, math.cos(roll) * math.cos(pitch))
-        ratio = max(0.0, (g0 - a_down) / g0 / tilt_cos)
-        thr = hover * math.sqrt(ratio)
-        sat[i, 0] = thr >= 1.0
-        u[i, 0] = min(1.0, max(0.0, thr))
-        att_sp[i, 0] = phi_sp
-        att_sp[i, 1] = theta_sp
-        att_sp[i, 2] = yaw_sp
+        _law_vehicle(pos[i], vel[i], quat[i], rates[i], tpos[i], tyaw[i], mode, max_climb,
+                     max_descent, max_speed, cfg, st[i])
 
 
 class FlightControlLaw:
     """Attitude law inside the altitude and position loops, with the mixer.
 
-    One implementation (a compiled kernel) for one vehicle (:meth:`update`) and for N vehicles
-    at once (:meth:`update_batch`, used by Monte Carlo campaigns): the single call is the batch
-    of one.
+    One implementation (a compiled function, :func:`_law_vehicle`) for one vehicle
+    (:meth:`update`) and for N vehicles at once (:meth:`update_batch`, used by Monte Carlo
+    campaigns). The gains, trim, gravity and period are read at construction.
 
     Parameters
     ----------
@@ -248,9 +285,15 @@ class FlightControlLaw:
         self.g = float(gravity)
         self.gains = gains or OuterLoopGains()
         g = self.gains
-        self._og = np.array([g.pos_p, g.vel_p, g.vel_i, g.alt_p, g.vz_p, g.vz_i, g.max_tilt,
-                             g.max_accel_z, g.ground_clearance, g.max_tilt_rate])
         self.dt = float(dt)
+        self._cfg = np.concatenate([
+            [g.pos_p, g.vel_p, g.vel_i, g.alt_p, g.vz_p, g.vz_i, g.max_tilt, g.max_accel_z,
+             g.ground_clearance, g.max_tilt_rate],
+            [self.hover_throttle, self.g, self.dt, attitude.int_limit],
+            np.asarray(attitude.K, float).ravel(), np.asarray(attitude.trim, float).ravel(),
+            np.asarray(attitude.drives, float).ravel(),
+        ]).astype(float)
+        assert self._cfg.shape == (N_LAW_CONFIG,)
         self._n = 0
         self.reset(1)
 
@@ -262,19 +305,28 @@ class FlightControlLaw:
         """Clear every integrator (at take-off, after landing) for ``n`` vehicles."""
         n = self._n if n is None else n
         self._n = n
-        self.xi = np.zeros((n, 3))
-        self._vel_int = np.zeros((n, 2))
-        self._vz_int = np.zeros(n)
-        self._saturated = np.zeros((n, 3), dtype=np.bool_)
-        self._u = np.zeros((n, 4))
-        self._sat = np.zeros((n, 4), dtype=np.bool_)
-        self._sp = np.zeros((n, 3))
-        self._tpos = np.zeros((n, 3))
-        self._tyaw = np.zeros(n)
-        self._pos = np.zeros((n, 3))
-        self._vel = np.zeros((n, 3))
-        self._quat = np.zeros((n, 4))
-        self._rates = np.zeros((n, 3))
+        self._st = np.zeros((n, N_LAW_STATE))
+        self._st1 = self._st[0] if n else None  # the row of the single vehicle
+        self.xi = self._st[:, _XI:_XI + 3]  # attitude-error integrators (views of the state)
+
+    def step(self, pos, vel, quat, rates, target_pos, target_yaw: float, mode: int,
+             max_climb: float, max_descent: float, max_speed: float
+             ) -> tuple[float, float, float, float]:
+        """One control step for one vehicle in mode ``mode`` (a :data:`_MODE_CODE`, not idle),
+        without the :class:`Estimate`, :class:`Target` and :class:`Command` objects: returns
+        (throttle, roll, pitch, yaw); the saturation flags and the attitude setpoint are in
+        the state row (:meth:`last_command`).
+
+        The vectors are numpy arrays (read as float64; C-contiguous float64 ones need no new
+        compilation of the kernel), the scalars floats."""
+        if self._n != 1:
+            self.reset(1)
+        return _law_vehicle(pos, vel, quat, rates, target_pos, target_yaw, mode, max_climb,
+                            max_descent, max_speed, self._cfg, self._st1)
+
+    def last_command(self) -> Command:
+        """The :class:`Command` of the last single-vehicle step (zeros after a reset)."""
+        return _command(self._st1.tolist())
 
     def update(self, est: Estimate, target: Target) -> Command:
         """One control step for one vehicle."""
@@ -285,26 +337,12 @@ class FlightControlLaw:
         if target.mode == "idle":
             self.reset(1)
             return Command(0.0, 0.0, 0.0, 0.0)
-        self._pos[0] = est.pos_ned
-        self._vel[0] = est.vel_ned
-        self._quat[0] = est.quat
-        self._rates[0] = est.rates
-        self._tpos[0] = target.pos_ned
-        self._tyaw[0] = target.yaw
-        self._run(self._pos, self._vel, self._quat, self._rates, self._tpos, self._tyaw,
-                  target.mode, target.max_climb, target.max_descent, target.max_speed)
-        u, s, a = self._u[0], self._sat[0], self._sp[0]
-        return Command(float(u[0]), float(u[1]), float(u[2]), float(u[3]),
-                       (bool(s[0]), bool(s[1]), bool(s[2]), bool(s[3])),
-                       (float(a[0]), float(a[1]), float(a[2])))
-
-    def _run(self, pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent, max_speed):
-        att = self.attitude
-        _law_kernel(pos, vel, quat, rates, tpos, tyaw, _MODE_CODE[mode],
-                    np.array([max_climb, max_descent, max_speed], dtype=float), self._og,
-                    att.K, att.trim, att.drives, att.int_limit, self.hover_throttle, self.g,
-                    self.dt, self.xi, self._vel_int, self._vz_int, self._saturated, self._u,
-                    self._sat, self._sp)
+        f = np.ascontiguousarray
+        self.step(f(est.pos_ned, float), f(est.vel_ned, float), f(est.quat, float),
+                  f(est.rates, float), f(target.pos_ned, float), float(target.yaw),
+                  _MODE_CODE[target.mode], float(target.max_climb), float(target.max_descent),
+                  float(target.max_speed))
+        return self.last_command()
 
     def update_batch(self, pos, vel, quat, rates, target_pos, target_yaw, mode="fly",
                      max_climb=1.0, max_descent=0.7, max_speed=3.0):
@@ -325,21 +363,35 @@ class FlightControlLaw:
             self.reset(n)
             return np.zeros((n, 4)), np.zeros((n, 4), dtype=bool), np.zeros((n, 3))
         f = np.ascontiguousarray
-        self._run(f(pos, float), f(vel, float), f(quat, float), f(rates, float),
-                  f(np.broadcast_to(np.asarray(target_pos, float), (n, 3))),
-                  f(np.broadcast_to(np.asarray(target_yaw, float), (n,))), mode, max_climb,
-                  max_descent, max_speed)
-        return self._u.copy(), self._sat.copy(), self._sp.copy()
+        _law_kernel(f(pos, float), f(vel, float), f(quat, float), f(rates, float),
+                    f(np.broadcast_to(np.asarray(target_pos, float), (n, 3))),
+                    f(np.broadcast_to(np.asarray(target_yaw, float), (n,))), _MODE_CODE[mode],
+                    float(max_climb), float(max_descent), float(max_speed), self._cfg, self._st)
+        st = self._st
+        return (st[:, _U:_U + 4].copy(), st[:, _SAT:_SAT + 4] != 0.0,
+                st[:, _ATT_SP:_ATT_SP + 3].copy())
+
+
+def _command(row: list[float]) -> Command:
+    """The :class:`Command` of a state row (as a list)."""
+    return Command(row[_U], row[_U + 1], row[_U + 2], row[_U + 3],
+                   (row[_SAT] != 0.0, row[_SAT + 1] != 0.0, row[_SAT + 2] != 0.0,
+                    row[_SAT + 3] != 0.0),
+                   (row[_ATT_SP], row[_ATT_SP + 1], row[_ATT_SP + 2]))
+
+
+_DEFAULT_MAX_SPEED = Target.max_speed
 
 
 class TupleLawAdapter:
     """The law behind the duck-typed interface of ``hil-fc`` (hil/fc_process.py):
     ``update(t_s, estimate, target) -> (throttle, roll, pitch, yaw)`` with the flight state
-    machine's target (``pos_ned``, ``yaw``, ``climb_rate_max``, ``descent_rate_max``)."""
+    machine's target (``pos_ned``, ``yaw``, ``climb_rate_max``, ``descent_rate_max``,
+    optionally ``max_speed``), in mode ``"fly"``."""
 
     def __init__(self, law: FlightControlLaw) -> None:
         self.law = law
-        self.last: Command | None = None
+        self._stepped = False
         # compile the kernel now, not in the first control step of a flight
         law.update(Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]),
                             np.zeros(3)), Target())
@@ -349,20 +401,26 @@ class TupleLawAdapter:
     def name(self) -> str:
         return self.law.name
 
+    @property
+    def last(self) -> Command | None:
+        """The law's last :class:`Command` (None before the first step and after a reset)."""
+        return self.law.last_command() if self._stepped else None
+
     def reset(self) -> None:
         self.law.reset(1)
+        self._stepped = False
 
     def update(self, t_s: float, estimate, target) -> tuple[float, float, float, float]:
-        est = Estimate(t_s, np.asarray(estimate.pos_ned, float),
-                       np.asarray(estimate.vel_ned, float), np.asarray(estimate.quat, float),
-                       np.asarray(estimate.rates, float))
-        tgt = Target(pos_ned=np.asarray(target.pos_ned, float), yaw=float(target.yaw),
-                     mode="fly", max_climb=float(target.climb_rate_max),
-                     max_descent=float(target.descent_rate_max),
-                     max_speed=float(getattr(target, "max_speed", Target.max_speed)))
-        self.last = self.law.update(est, tgt)
-        c = self.last
-        return (c.throttle, c.roll, c.pitch, c.yaw)
+        self._stepped = True
+        law = self.law
+        if law._n != 1:
+            law.reset(1)
+        # FlightControlLaw.step, without its call: this runs at every control step of hil-fc
+        return _law_vehicle(estimate.pos_ned, estimate.vel_ned, estimate.quat, estimate.rates,
+                            target.pos_ned, float(target.yaw), 1, float(target.climb_rate_max),
+                            float(target.descent_rate_max),
+                            float(getattr(target, "max_speed", _DEFAULT_MAX_SPEED)), law._cfg,
+                            law._st1)
 
 
 def make_law(gains_path: str | None = None, kind: str | None = None) -> TupleLawAdapter:

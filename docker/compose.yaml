@@ -21,10 +21,14 @@ x-saucer: &saucer
   networks: [hil]
 
 services:
-  # Simulation computer: PX4 simulator API server (TCP 4560), paced to the wall clock.
+  # Simulation computer: PX4 simulator API server (TCP 4560), paced to the wall clock, under
+  # SCHED_FIFO as PX4 runs on Linux (hil/realtime.py; without SYS_NICE it says so and runs at
+  # normal priority).
   plant:
     <<: *saucer
-    command: ["hil-plant", "--realtime", "--link", "tcpin:0.0.0.0:4560", "--bind", "0.0.0.0"]
+    command: ["hil-plant", "--realtime", "--link", "tcpin:0.0.0.0:4560", "--bind", "0.0.0.0",
+              "--rt-priority", "20"]
+    cap_add: [SYS_NICE]
     ports:
       # a PX4 SITL on the host (make px4_sitl none_iris) can connect to 127.0.0.1:4560
       - "127.0.0.1:4560:4560/tcp"

@@ -53,9 +53,11 @@ from hil.autopilot.autopilot import DEFAULT_GCS_URLS, Autopilot, Estimate
 from hil.autopilot.params import ParamRegistry, Tunable
 from hil.autopilot.state_machine import FlightState, Target, Transition
 from hil.link import Link, LinkError, listen_url, read_signing_key
+from hil.realtime import apply_priority, settle, spin_allowed
 from hil.wire import (
+    HIL_ACTUATOR_CONTROLS,
     ActuatorCommand,
-    command_to_hil_actuator_controls,
+    hil_actuator_controls_fields,
     hil_gps_to_gps,
     hil_sensor_to_imu,
     hil_state_to_truth,
@@ -85,6 +87,14 @@ SIM_LOSS_S = 0.08  # HIL_SENSOR silence (wall clock) that means the simulator is
 MAX_RANGE_M = (100_000.0, 10_000.0)  # a fix or truth farther from the origin (horizontal,
 # vertical, m) is refused: it would be a teleport, and a home there would be out of range
 SIM_HEARTBEAT_S = 1.0
+RACING_GAP_S = 0.0015  # samples closer than this (wall): the plant runs lockstep faster than
+# real time (in real time they come every 4 ms)
+LOCKSTEP_SPIN_S = 0.002  # then busy-poll this long for the next one before blocking
+_NO_OUTPUT = (0.0, 0.0, 0.0, 0.0)
+_MAX_HORIZONTAL_M, _MAX_VERTICAL_M = MAX_RANGE_M
+_isfinite = math.isfinite
+_ERROR_KEYS = tuple((f"max_{k}", f"sumsq_{k}") for k in ("attitude_deg", "position_m",
+                                                          "velocity_mps"))
 
 
 class ControlLaw(Protocol):
@@ -137,25 +147,32 @@ def _as_estimate(raw: Any) -> Estimate | None:
     """A checked Estimate from whatever the estimator returned (None if unusable)."""
     if raw is None:
         return None
-    if isinstance(raw, Estimate):  # ours (truth): only the checks
-        arrays = (raw.pos_ned, raw.vel_ned, raw.quat, raw.rates)
-        if not np.isfinite(np.concatenate(arrays)).all() or len(raw.quat) != 4:
-            return None
-        return raw
+    isfinite = _isfinite
+    if isinstance(raw, Estimate):  # ours (truth): only the checks, when its fields are arrays
+        try:
+            values = (raw.pos_ned.tolist() + raw.vel_ned.tolist() + raw.quat.tolist()
+                      + raw.rates.tolist())
+            # a finite sum has finite terms; only a non-finite one needs each term looked at
+            good = ((isfinite(sum(values)) or all(map(isfinite, values)))
+                    and len(raw.quat) == 4)
+        except (AttributeError, TypeError):  # not 1-D arrays of numbers: checked as others
+            pass
+        else:
+            return raw if good else None
     try:
-        e = Estimate(
-            float(getattr(raw, "time_s", math.nan)),
-            np.asarray(raw.pos_ned, dtype=float).reshape(3),
-            np.asarray(raw.vel_ned, dtype=float).reshape(3),
-            np.asarray(raw.quat, dtype=float).reshape(4),
-            np.asarray(raw.rates, dtype=float).reshape(3),
-        )
+        c = np.ascontiguousarray  # float64, C order: what the control law is compiled for
+        pos = c(raw.pos_ned, dtype=float).reshape(3)
+        vel = c(raw.vel_ned, dtype=float).reshape(3)
+        quat = c(raw.quat, dtype=float).reshape(4)
+        rates = c(raw.rates, dtype=float).reshape(3)
+        e = Estimate(float(getattr(raw, "time_s", math.nan)), pos, vel, quat, rates)
     except (AttributeError, TypeError, ValueError):
         return None
-    arrays = (e.pos_ned, e.vel_ned, e.quat, e.rates)
-    if not all(np.isfinite(a).all() for a in arrays):
+    w, x, y, z = q = quat.tolist()
+    values = pos.tolist() + vel.tolist() + q + rates.tolist()
+    if not (isfinite(sum(values)) or all(map(isfinite, values))):
         return None
-    if abs(float(np.linalg.norm(e.quat)) - 1.0) > 0.1:
+    if abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) > 0.1:
         return None
     return e
 
@@ -181,6 +198,7 @@ class LawAdapter:
     def __init__(self, law: Any, params: ParamRegistry | None = None) -> None:
         self.law = law
         self._controller_style = _positional_arity(law.update) == 2
+        self._update = self._update_controller_style if self._controller_style else law.update
         self.last = (0.0, 0.0, 0.0, 0.0)
         self.attitude_setpoint: tuple[float, float, float] | None = None  # if the law says
         self.counts = {"steps": 0, "saturated": 0, "non_finite": 0, "errors": 0}
@@ -202,37 +220,40 @@ class LawAdapter:
 
     def step(self, t_s: float, estimate: Estimate, target: Target) -> tuple[float, ...]:
         """One control step: (throttle 0..1, roll, pitch, yaw -1..1)."""
-        self.counts["steps"] += 1
+        counts = self.counts
+        counts["steps"] += 1
         try:
-            if self._controller_style:
-                raw = self._update_controller_style(t_s, estimate, target)
-            else:
-                raw = self.law.update(t_s, estimate, target)
-            if hasattr(raw, "throttle"):
+            raw = self._update(t_s, estimate, target)
+            if type(raw) is not tuple and hasattr(raw, "throttle"):
                 sp = getattr(raw, "attitude_setpoint", None)
                 if sp is not None and len(sp) == 3 and all(math.isfinite(v) for v in sp):
                     self.attitude_setpoint = tuple(float(v) for v in sp)
                 raw = (raw.throttle, raw.roll, raw.pitch, raw.yaw)
-            out = tuple(float(v) for v in raw)
+            out = tuple(map(float, raw))
         except Exception:  # noqa: BLE001 - the law must not take the flight controller down
-            self.counts["errors"] += 1
-            if self.counts["errors"] in (1, 10, 100):
-                log.exception("control law failed (%d times)", self.counts["errors"])
+            counts["errors"] += 1
+            if counts["errors"] in (1, 10, 100):
+                log.exception("control law failed (%d times)", counts["errors"])
             return self.last
-        if len(out) != 4 or not all(math.isfinite(v) for v in out):
-            self.counts["non_finite"] += 1
+        if len(out) != 4:
+            counts["non_finite"] += 1
             return self.last
+        # min(hi, max(lo, v)), written out; never NaN or infinite, so an output equal to its
+        # clipped value is finite and in range, and only a different one needs a closer look
+        thr, roll, pitch, yaw = out
         clipped = (
-            min(1.0, max(0.0, out[0])),
-            min(1.0, max(-1.0, out[1])),
-            min(1.0, max(-1.0, out[2])),
-            min(1.0, max(-1.0, out[3])),
+            1.0 if thr >= 1.0 else (thr if thr > 0.0 else 0.0),
+            1.0 if roll >= 1.0 else (roll if roll > -1.0 else -1.0),
+            1.0 if pitch >= 1.0 else (pitch if pitch > -1.0 else -1.0),
+            1.0 if yaw >= 1.0 else (yaw if yaw > -1.0 else -1.0),
         )
         if clipped != out:
-            self.counts["saturated"] += 1
+            if not all(map(_isfinite, out)):
+                counts["non_finite"] += 1
+                return self.last
+            counts["saturated"] += 1
         self.last = clipped
         return clipped
-
 
     def _update_controller_style(self, t_s: float, estimate: Estimate, target: Target) -> Any:
         from controller import law as claw
@@ -318,6 +339,8 @@ class FlightController:
             "sim_losses": 0, "implausible_position": 0,
         }  # fmt: skip
         self._last_sensor_wall: float | None = None
+        self._sample_gap_s = math.inf  # wall time between the last two sensor batches
+        self.spin_allowed = spin_allowed()  # not under SCHED_FIFO (hil/realtime.py)
         self._sim_lost_at: float | None = None
         self._sim_hb_next = 0.0
         self.stop_event = threading.Event()
@@ -341,7 +364,7 @@ class FlightController:
 
     def _send(self, cmd: ActuatorCommand) -> None:
         self._last_cmd = cmd
-        self.sim.send(command_to_hil_actuator_controls(cmd, lockstep=True))
+        self.sim.send_fields(HIL_ACTUATOR_CONTROLS, hil_actuator_controls_fields(cmd))
 
     def handle_sim(self, msgs: list[Any], now: float) -> None:
         """Apply one batch from the simulator: GPS and truth first, then each sensor step."""
@@ -357,6 +380,8 @@ class FlightController:
         for m in sensors:
             self.control_step(m, now)
         if sensors:
+            if self._last_sensor_wall is not None:
+                self._sample_gap_s = now - self._last_sensor_wall
             self._last_sensor_wall = now
             if self._sim_lost_at is not None:
                 gap = now - self._sim_lost_at + SIM_LOSS_S
@@ -402,8 +427,8 @@ class FlightController:
             self.estimator.update_gps(gps, pos)
 
     def _implausible(self, pos_ned: np.ndarray) -> bool:
-        far = (math.hypot(float(pos_ned[0]), float(pos_ned[1])) > MAX_RANGE_M[0]
-               or abs(float(pos_ned[2])) > MAX_RANGE_M[1])  # fmt: skip
+        n, e, d = pos_ned.tolist() if type(pos_ned) is np.ndarray else map(float, pos_ned)
+        far = math.hypot(n, e) > _MAX_HORIZONTAL_M or abs(d) > _MAX_VERTICAL_M
         if far:
             self.counts["implausible_position"] += 1
             if self.counts["implausible_position"] in (1, 10, 100, 1000):
@@ -417,9 +442,10 @@ class FlightController:
             self._estimate_error(m)
             return
         self.counts["truth"] += 1
-        if self.autopilot.origin is None:
-            self.autopilot.set_origin(Home(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3))
-        truth = hil_state_to_truth(m, self.autopilot.origin)
+        ap = self.autopilot
+        if ap.origin is None:
+            ap.set_origin(Home(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3))
+        truth = hil_state_to_truth(m, ap.origin)
         if self._implausible(truth.pos_ned):
             return
         self.estimator.update_truth(truth)
@@ -429,27 +455,32 @@ class FlightController:
         self.counts["sensor_steps"] += 1
         ap = self.autopilot
         imu = hil_sensor_to_imu(m)
-        connects = self.sim.counters()["connects"]
+        t = imu.time_s
+        connects = self.sim.connects
         reconnected, self._sim_connects = connects != self._sim_connects, connects
-        back = ap.sim_time_s - imu.time_s
+        back = ap.sim_time_s - t
         if back > SIM_RESTART_S or (reconnected and back > 0.0):
-            self._simulation_restarted(imu.time_s)
+            self._simulation_restarted(t)
         ap.health.imu(now, m.fields_updated)
-        self.estimator.update_imu(imu)
-        estimate = _as_estimate(self.estimator.estimate())
-        healthy = getattr(self.estimator, "healthy", None)
+        estimator = self.estimator
+        estimator.update_imu(imu)
+        estimate = _as_estimate(estimator.estimate())
+        healthy = getattr(estimator, "healthy", None)
         ok = estimate is not None and (healthy() if healthy is not None else True)
-        ap.update_vehicle(imu.time_s, estimate, ok)
+        ap.update_vehicle(t, estimate, ok)
         ap.update_state_machine(now)
-        target = ap.sm.target()
-        out = (0.0, 0.0, 0.0, 0.0)
-        if ap.sm.armed and target is not None:
-            if estimate is not None:
-                out = self.law.step(imu.time_s, estimate, target)
-            else:
-                self.counts["no_estimate_steps"] += 1
-                out = self.law.last
-        cmd = ActuatorCommand(*out, armed=ap.sm.armed, time_usec=int(m.time_usec))
+        sm = ap.sm
+        armed = sm.armed
+        out = _NO_OUTPUT
+        if armed:
+            target = sm.target()
+            if target is not None:
+                if estimate is not None:
+                    out = self.law.step(t, estimate, target)
+                else:
+                    self.counts["no_estimate_steps"] += 1
+                    out = self.law.last
+        cmd = ActuatorCommand(out[0], out[1], out[2], out[3], armed, int(m.time_usec))
         self._send(cmd)
         ap.actuator = cmd
         ap.attitude_setpoint = self.law.attitude_setpoint
@@ -489,7 +520,10 @@ class FlightController:
                 if t_end is not None and now >= t_end:
                     break
                 try:
-                    msgs = self.sim.poll(0.002)
+                    # busy-poll for the next sample while the plant races in lockstep (its
+                    # samples then come well inside a period; waking from select costs more)
+                    spin = LOCKSTEP_SPIN_S if self._sample_gap_s < RACING_GAP_S else 0.0
+                    msgs = self.sim.poll(0.002, spin_s=spin if self.spin_allowed else 0.0)
                     if msgs:
                         self.handle_sim(msgs, time.monotonic())
                     self.check_sim(time.monotonic())
@@ -510,15 +544,21 @@ class FlightController:
         if est is None or origin is None:
             return
         truth = hil_state_to_truth(m, origin)
-        qe, qt = np.asarray(est.quat, float), truth.quat
-        att_deg = math.degrees(2.0 * math.acos(min(1.0, abs(float(np.dot(qe, qt))))))
-        pos_m = float(np.linalg.norm(np.asarray(est.pos_ned) - truth.pos_ned))
-        vel_ms = float(np.linalg.norm(np.asarray(est.vel_ned) - truth.vel_ned))
+        w, x, y, z = est.quat.tolist()
+        tw, tx, ty, tz = truth.quat.tolist()
+        att_deg = math.degrees(2.0 * math.acos(min(1.0, abs(w * tw + x * tx + y * ty + z * tz))))
+        n, e_, d = est.pos_ned.tolist()
+        tn, te, td = truth.pos_ned.tolist()
+        pos_m = math.hypot(n - tn, e_ - te, d - td)
+        n, e_, d = est.vel_ned.tolist()
+        tn, te, td = truth.vel_ned.tolist()
+        vel_ms = math.hypot(n - tn, e_ - te, d - td)
         e = self.estimate_error
         e["samples"] += 1
-        for k, v in (("attitude_deg", att_deg), ("position_m", pos_m), ("velocity_mps", vel_ms)):
-            e[f"max_{k}"] = max(e[f"max_{k}"], v)
-            e[f"sumsq_{k}"] += v * v
+        for (max_key, sumsq_key), v in zip(_ERROR_KEYS, (att_deg, pos_m, vel_ms), strict=True):
+            if v > e[max_key]:
+                e[max_key] = v
+            e[sumsq_key] += v * v
 
     def log_counters(self) -> None:
         """Log every counter (links, law, loop) and the estimate's error against truth."""
@@ -568,6 +608,11 @@ def _parser() -> argparse.ArgumentParser:
         help="ground-station system id allowed to command, repeatable (default: any)",
     )  # fmt: skip
     p.add_argument(
+        "--rt-priority", type=int, metavar="N",
+        help="run under SCHED_FIFO at priority N (1-99), as PX4 does on Linux; needs root or "
+             "CAP_SYS_NICE (default: normal scheduling)",
+    )  # fmt: skip
+    p.add_argument(
         "--bind", metavar="ADDR",
         help="address a listening --sim/--gcs string (tcpin:, udpin:) may bind beyond loopback "
              "(default 127.0.0.1 only); see docs/safety.md",
@@ -582,6 +627,11 @@ def main(argv: list[str] | None = None) -> int:
         level=getattr(logging, str(args.log_level).upper(), logging.INFO),
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
+    try:
+        sched = apply_priority(args.rt_priority, "hil-fc")
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
     try:
         law = load_factory(args.law)()
     except ImportError as exc:
@@ -618,6 +668,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    settle()
+    log.info("hil-fc: %s", sched)
     try:
         fc.run(args.duration)
     finally:

@@ -512,8 +512,9 @@ class FcSim(Receiver):
 
 
 class FcSimEstimator(FcSim):
-    """The FC with its default estimator (HIL_SENSOR and HIL_GPS into the filter); about 1 ms a
-    sample, so it gets ``frames // 10``."""
+    """The FC with its default estimator (HIL_SENSOR and HIL_GPS into the filter); it gets
+    ``frames // 10`` (chosen when the filter took about 1 ms a sample; hil-fc's loop now
+    measures about 40 us, so this share could grow)."""
 
     name = "fc-sim-estimator"
     estimator = "controller.estimator:make_estimator"

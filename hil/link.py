@@ -51,6 +51,7 @@ _MAGICS = (mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2)
 _PARSER_IDLE_LENGTH = mavlink2.HEADER_LEN_V1 + 2
 _READ_SIZE = 65536
 _TX_BUFFER_MAX = 256 * 1024  # bytes queued on a stream socket before new frames are dropped
+_UDP_DATAGRAM_MAX = 1400  # bytes of frames in one corked UDP datagram (below Ethernet's MTU)
 _UDP_PEER_TIMEOUT_S = 30.0
 _CONNECT_TIMEOUT_S = 2.0
 _ACCEPT_INTERVAL_S = 0.1  # tcpin with a client: how often to look for a replacing client
@@ -239,6 +240,8 @@ class Link:
         self._udp_dest: tuple[str, int] | None = None  # udpout: where frames go
         self._udp_peers: dict[tuple[str, int], float] = {}  # udpin: who spoke, when
         self._tx = bytearray()
+        self._udp_batch = bytearray()  # corked UDP frames, sent as one datagram at flush
+        self._udp_frames = 0
         self._corked = False  # stream links: hold frames until flush() (one write per batch)
         self._last_rx = -math.inf
         self._next_connect = 0.0
@@ -399,6 +402,12 @@ class Link:
         """True if connected and a valid message arrived within ``timeout_s``."""
         return self.connected and self.silence_s() <= self.timeout_s
 
+    @property
+    def connects(self) -> int:
+        """How many times the link connected (a new client of a server counts): a change
+        means the peer may be a new one."""
+        return self._counts["connects"]
+
     def counters(self) -> dict[str, int]:
         """Copy of the frame and connection counters (see ``COUNTER_NAMES``)."""
         return dict(self._counts)
@@ -447,26 +456,26 @@ class Link:
         if not self.connected:
             self._counts["tx_dropped"] += 1
             return
+        kind = self._kind
+        if kind in ("udpout", "udpin"):
+            if not self._corked:
+                self._send_datagram(buf, 1)
+                return
+            # corked: several frames per datagram, as PX4 batches its UDP output (MAVLink
+            # parsers take a datagram as a byte stream); none larger than an Ethernet payload
+            if self._udp_frames and len(self._udp_batch) + len(buf) > _UDP_DATAGRAM_MAX:
+                self._flush_datagram()
+            self._udp_batch += buf
+            self._udp_frames += 1
+            return
         try:
-            if self._kind in ("tcp", "tcpin"):
+            if kind in ("tcp", "tcpin"):
                 if len(self._tx) > _TX_BUFFER_MAX:
                     self._counts["tx_dropped"] += 1
                     return
                 self._tx += buf
                 if not self._corked:
                     self._flush_tx()
-            elif self._kind == "udpout":
-                self._conn.port.sendto(buf, self._udp_dest)
-            elif self._kind == "udpin":
-                now = time.monotonic()
-                peers = [a for a, t in self._udp_peers.items() if now - t < _UDP_PEER_TIMEOUT_S]
-                if not peers and self._udp_peers:
-                    peers = [max(self._udp_peers, key=self._udp_peers.get)]
-                if not peers:
-                    self._counts["tx_dropped"] += 1
-                    return
-                for addr in peers:
-                    self._conn.port.sendto(buf, addr)
             else:
                 self._conn.port.write(bytes(buf))
         except (BlockingIOError, InterruptedError):
@@ -474,8 +483,7 @@ class Link:
             return
         except OSError as exc:
             self._counts["tx_dropped"] += 1
-            if self._kind in ("tcp", "tcpin", "serial"):
-                self._on_disconnect(f"write: {exc}")
+            self._on_disconnect(f"write: {exc}")
             return
         except Exception as exc:  # noqa: BLE001 - pyserial raises its own exceptions
             self._counts["tx_dropped"] += 1
@@ -483,6 +491,37 @@ class Link:
             return
         self._counts["tx_frames"] += 1
         self._counts["tx_bytes"] += len(buf)
+
+    def _send_datagram(self, data: bytes | bytearray, frames: int) -> None:
+        """One UDP datagram of ``frames`` whole frames to the peer(s); counted either way."""
+        try:
+            if self._kind == "udpout":
+                self._conn.port.sendto(data, self._udp_dest)
+            else:
+                now = time.monotonic()
+                peers = [a for a, t in self._udp_peers.items() if now - t < _UDP_PEER_TIMEOUT_S]
+                if not peers and self._udp_peers:
+                    peers = [max(self._udp_peers, key=self._udp_peers.get)]
+                if not peers:
+                    self._counts["tx_dropped"] += frames
+                    return
+                for addr in peers:
+                    self._conn.port.sendto(data, addr)
+        except OSError:  # incl. BlockingIOError: a full socket buffer drops, as UDP does
+            self._counts["tx_dropped"] += frames
+            return
+        self._counts["tx_frames"] += frames
+        self._counts["tx_bytes"] += len(data)
+
+    def _flush_datagram(self) -> None:
+        if self._udp_frames:
+            data, frames = bytes(self._udp_batch), self._udp_frames
+            self._udp_batch.clear()
+            self._udp_frames = 0
+            if self.connected:
+                self._send_datagram(data, frames)
+            else:
+                self._counts["tx_dropped"] += frames
 
     def _stream_socket(self) -> socket.socket | None:
         if self._kind == "tcpin":
@@ -492,13 +531,17 @@ class Link:
         return None
 
     def cork(self) -> None:
-        """Hold the frames sent on a stream link (TCP, serial-like) until :meth:`flush`, so a
-        batch of messages (one sensor period) leaves in one write."""
+        """Hold the frames sent until :meth:`flush`, so that a batch of messages (one sensor
+        period, one turn of telemetry) leaves in one write: one stream write on TCP, datagrams
+        of up to ``_UDP_DATAGRAM_MAX`` bytes of whole frames on UDP. (Serial links write at
+        once.)"""
         self._corked = True
 
     def flush(self) -> None:
         """Send what :meth:`cork` held, and stop holding."""
         self._corked = False
+        if self._udp_frames:
+            self._flush_datagram()
         self._flush_tx()
 
     def _flush_tx(self) -> None:
@@ -629,6 +672,8 @@ class Link:
                 return
             self._counts["rx_bytes"] += len(data)
             self._feed(data, out)
+            if len(data) < _READ_SIZE and self._kind in ("tcp", "tcpin"):
+                return  # the stream's buffer is drained (a second recv would only raise)
 
     def _note_udp_peer(self, addr: tuple[str, int]) -> None:
         self.peer = addr

@@ -8,8 +8,9 @@ vanes). Disarmed means the rotor stopped.
 Two pacings:
 
 * lockstep (default): one sensor period per actuator reply; the simulated clock is the only
-  clock. Until the first lockstep reply (PX4 waits for sensors at boot) and while the flight
-  controller is away, sensors go out at real-time pace.
+  clock while the vehicle is armed. Until the first lockstep reply (PX4 waits for sensors at
+  boot), while the flight controller is away, and while it is disarmed (pre-flight: a ground
+  station arms and commands in wall time), sensors go out at real-time pace.
 * ``--realtime``: paced to the wall clock, never blocking on the flight controller; holds the
   last command, and cuts to a failsafe (throttle idle, vanes centred, logged) when commands
   stop for ``--failsafe-timeout`` s, resuming when they return. Reports step jitter and the
@@ -31,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.link import Link, LinkError, listen_url
-from hil.realtime import apply_priority, settle
+from hil.realtime import apply_priority, settle, spin_allowed
 from hil.wire import (
     HIL_GPS,
     HIL_SENSOR,
@@ -53,7 +54,8 @@ SENSOR_HZ = 250
 PHYSICS_HZ = 1000
 TRUTH_EVERY = 1  # HIL_STATE_QUATERNION with every HIL_SENSOR (250 Hz)
 DEFAULT_LINK = "tcpin:127.0.0.1:4560"
-SPIN_S = 0.0003  # realtime: busy-wait this long before each period (7 % of a core at 250 Hz)
+SPIN_S = 0.0003  # realtime: busy-wait this long before each period (7 % of a core at 250 Hz;
+# bounded, so allowed under SCHED_FIFO too)
 LOCKSTEP_SPIN_S = 0.002  # lockstep: busy-poll this long for the reply before blocking (a VM
 # wakes a process from select 50-100 us late; lockstep has nothing else to do meanwhile)
 
@@ -133,6 +135,7 @@ class PlantServer:
         self._hb_next = 0.0
         self._stop = False
         self._sent_wall = 0.0
+        self.lockstep_spin_s = LOCKSTEP_SPIN_S if spin_allowed() else 0.0
         self._warm_up(Simulator(self.params, x0.copy(), wind=scenario.make_wind(),
                                 dt=1.0 / PHYSICS_HZ), SensorSuite(cfg, home, seed=0))
 
@@ -234,7 +237,8 @@ class PlantServer:
         while not self._stop and (duration is None or self.sim.t < duration - 1e-9):
             now = time.perf_counter()
             self._heartbeat(now)
-            if self.realtime or not self._got_lockstep or not self.link.connected:
+            if (self.realtime or not self._got_lockstep or not self.link.connected
+                    or not self.cmd.armed):
                 # pace to the wall clock: wait for commands until shortly before the period
                 # starts, then spin (a sleep or select wakes 50-100 us late, often more)
                 while now < next_t - SPIN_S:
@@ -260,7 +264,7 @@ class PlantServer:
                 self.send_sensors()
                 waited = time.perf_counter()
                 while not self._stop:
-                    if self._take(self.link.poll(0.1, spin_s=LOCKSTEP_SPIN_S)):
+                    if self._take(self.link.poll(0.1, spin_s=self.lockstep_spin_s)):
                         self.stats.lockstep_replies += 1
                         break
                     if not self.link.connected:
@@ -274,8 +278,7 @@ class PlantServer:
                     self.advance()
                     self.stats.lockstep_steps += 1
                     self.stats.lockstep_wall_s += time.perf_counter() - t_cycle
-                else:
-                    next_t = time.perf_counter()
+                next_t = time.perf_counter()  # real-time pacing, if it resumes, starts now
         self.stats.wall_time_s = time.perf_counter() - t_wall0
         return self.stats.summary(self.link)
 

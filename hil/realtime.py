@@ -14,7 +14,7 @@ import gc
 import logging
 import os
 
-__all__ = ["apply_priority", "settle"]
+__all__ = ["apply_priority", "settle", "spin_allowed"]
 
 log = logging.getLogger(__name__)
 
@@ -48,3 +48,13 @@ def settle() -> None:
     stay short."""
     gc.collect()
     gc.freeze()
+
+
+def spin_allowed() -> bool:
+    """Whether a lockstep wait may busy-poll: not under ``SCHED_FIFO``, where two spinning
+    processes would hold both cores of a small machine away from everything else (the kernel
+    leaves others only its 5 % reserve)."""
+    try:
+        return os.sched_getscheduler(0) not in (os.SCHED_FIFO, os.SCHED_RR)
+    except (AttributeError, OSError):
+        return True

@@ -28,7 +28,9 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from hil.codec import codec_for  # noqa: E402
 from plant.geodesy import Home, LocalGeodetic  # noqa: E402
-from plant.readings import GpsReading, ImuReading, TruthSample  # noqa: E402
+from plant.readings import GpsReading, ImuReading, TruthSample, fast_constructor  # noqa: E402
+
+_make_truth = fast_constructor(TruthSample)
 
 __all__ = [
     "ActuatorCommand",
@@ -238,8 +240,17 @@ def truth_to_hil_state(truth: TruthSample) -> mavlink2.MAVLink_hil_state_quatern
 
 
 @functools.lru_cache(maxsize=8)
-def _local(origin: Home) -> LocalGeodetic:
+def _local_of(origin: Home) -> LocalGeodetic:
     return LocalGeodetic(origin)
+
+
+_last_local: list = [None, None]  # (origin, its LocalGeodetic): the hot path's one origin
+
+
+def _local(origin: Home) -> LocalGeodetic:
+    if _last_local[0] is not origin:
+        _last_local[:] = [origin, _local_of(origin)]
+    return _last_local[1]
 
 
 def hil_state_to_truth(
@@ -252,18 +263,17 @@ def hil_state_to_truth(
     lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
     w, x, y, z = msg.attitude_quaternion
     norm = math.sqrt(w * w + x * x + y * y + z * z)
-    n, e, d = _local(origin).to_ned(lat, lon, alt)  # pymap3d to second order (hot path)
-    return TruthSample(
-        time_s=msg.time_usec * 1e-6,
-        quat=np.array((w / norm, x / norm, y / norm, z / norm)),
-        rates=np.array((msg.rollspeed, msg.pitchspeed, msg.yawspeed), dtype=float),
-        pos_ned=np.array((n, e, d), dtype=float),
-        vel_ned=np.array((msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)),
-        lat_deg=lat,
-        lon_deg=lon,
-        alt_m=alt,
-        accel_body=np.array((msg.xacc, msg.yacc, msg.zacc), dtype=float) * (G0 / 1000.0),
-        airspeed=msg.true_airspeed * 0.01,
+    pos = _local(origin).to_ned(lat, lon, alt)  # pymap3d to second order (hot path)
+    a = G0 / 1000.0
+    return _make_truth(
+        msg.time_usec * 1e-6,  # time_s
+        np.array((w / norm, x / norm, y / norm, z / norm)),  # quat
+        np.array((float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))),  # rates
+        pos,  # pos_ned
+        np.array((msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)),  # vel_ned
+        lat, lon, alt,  # lat_deg, lon_deg, alt_m
+        np.array((msg.xacc * a, msg.yacc * a, msg.zacc * a)),  # accel_body
+        msg.true_airspeed * 0.01,  # airspeed
     )
 
 

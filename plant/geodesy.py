@@ -368,12 +368,8 @@ class LocalGeodetic:
         dg = np.array([scale_m / 111_000.0, scale_m / 111_000.0, scale_m])
         self._ij, self._ih = _quadratic(inv, h0, dg)
         self._h0 = h0
-        # per output k: h0, the Jacobian row, then the quadratic form's coefficients of
-        # nn, ee, dd, ne, nd, ed (the Hessian is symmetric: 0.5 H_ii and H_ij)
-        fh = 0.5 * (self._fh + self._fh.transpose(0, 2, 1))
-        self.coef = np.array([
-            (h0[k], *self._fj[k], 0.5 * fh[k, 0, 0], 0.5 * fh[k, 1, 1], 0.5 * fh[k, 2, 2],
-             fh[k, 0, 1], fh[k, 0, 2], fh[k, 1, 2]) for k in range(3)])
+        self.coef = _coefficients(h0, self._fj, self._fh)
+        self.inverse_coef = _coefficients(np.zeros(3), self._ij, self._ih)  # of (g - home)
 
     def to_geodetic(self, ned) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt m) of a NED point (m), shape (3,)."""
@@ -389,9 +385,21 @@ class LocalGeodetic:
         return local_geodetic_nb(self.coef, float(n), float(e), float(d))
 
     def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
-        """NED point (m) of a geodetic position."""
-        d = np.array([lat_deg, lon_deg, alt_m]) - self._h0
-        return self._ij @ d + 0.5 * np.einsum("kij,i,j->k", self._ih, d, d)
+        """NED point (m) of a geodetic position; compiled (:func:`local_geodetic_nb` on
+        ``self.inverse_coef``, the same quadratic form as the forward map)."""
+        h = self.home
+        return np.array(local_geodetic_nb(self.inverse_coef, float(lat_deg) - h.lat_deg,
+                                          float(lon_deg) - h.lon_deg, float(alt_m) - h.alt_m))
+
+
+def _coefficients(f0: np.ndarray, jac: np.ndarray, hes: np.ndarray) -> np.ndarray:
+    """(3, 10) table of :func:`local_geodetic_nb`: per output k, f0, the Jacobian row, then the
+    quadratic form's coefficients of nn, ee, dd, ne, nd, ed (0.5 H_ii and H_ij of the
+    symmetrized Hessian)."""
+    fh = 0.5 * (hes + hes.transpose(0, 2, 1))
+    return np.array([
+        (f0[k], *jac[k], 0.5 * fh[k, 0, 0], 0.5 * fh[k, 1, 1], 0.5 * fh[k, 2, 2],
+         fh[k, 0, 1], fh[k, 0, 2], fh[k, 1, 2]) for k in range(3)])
 
 
 def _quadratic(f, x0: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -93,6 +93,63 @@ def test_full_flight_with_auto_disarm(sm):
     ]  # fmt: skip
 
 
+def test_target_is_rebuilt_when_what_it_holds_changes(sm):
+    """target() hands out the same Target while nothing changes (hil-fc asks at every step),
+    and a new one after a parameter write, a new hold point or a state change."""
+    sm.arm(at(0.0))
+    sm.takeoff(at(0.1), altitude_m=3.0)
+    sm.update(at(1.0, alt=3.0))
+    assert sm.state is FlightState.HOVER
+    first = sm.target()
+    assert sm.target() is first
+    assert first.climb_rate_max == pytest.approx(3.0)
+    assert sm.params.set("MPC_Z_VEL_MAX_UP", 2.0) is None
+    changed = sm.target()
+    assert changed.climb_rate_max == pytest.approx(2.0)
+    assert changed.pos_ned[2] == pytest.approx(-3.0)
+    sm.land(at(2.0, alt=3.0))
+    landing = sm.target()
+    assert landing.descent_rate_max == pytest.approx(0.7) and landing.pos_ned[2] > 0.0
+    assert sm.target() is landing
+    sm.hold(at(2.5, alt=2.0))  # LANDING -> HOVER at a new hold point
+    assert sm.target().pos_ned[2] == pytest.approx(-2.0)
+    assert sm.target().descent_rate_max == pytest.approx(1.5)
+
+
+def test_stream_scheduler_matches_each_streams_own_schedule():
+    """due() with its one next-due time gives what checking every stream at every call gives."""
+    import random
+
+    def reference_due(intervals, nexts, now):
+        out = []
+        for msg_id, interval in intervals.items():
+            nxt = nexts.get(msg_id, now)
+            if now >= nxt:
+                out.append(msg_id)
+                nexts[msg_id] = max(nxt + interval, now - interval / 2 + interval)
+        return out
+
+    rng = random.Random(3)
+    sched = tm.StreamScheduler()
+    intervals = dict(sched.intervals)
+    nexts: dict[int, float] = {}
+    ids = list(tm.DEFAULT_RATES_HZ)
+    now = 100.0
+    for _ in range(20000):
+        now += rng.choice([0.0, 0.0002, 0.001, 0.004, 0.02, 0.3])
+        if rng.random() < 0.002:
+            msg_id, value = rng.choice(ids), rng.choice([-1.0, 0.0, 1e3, 2e5, 1e6])
+            assert sched.set_interval(msg_id, value)
+            if value < 0:
+                intervals.pop(msg_id, None)
+            elif value == 0:
+                intervals[msg_id] = 1.0 / tm.DEFAULT_RATES_HZ[msg_id]
+            else:
+                intervals[msg_id] = max(value * 1e-6, 1.0 / tm.MAX_RATE_HZ)
+            nexts.pop(msg_id, None)
+        assert sched.due(now) == reference_due(intervals, nexts, now)
+
+
 def test_refusals_get_the_right_result(sm):
     assert sm.arm(at(0.0, ready=False)).result == TEMPORARILY_REJECTED
     assert sm.takeoff(at(0.0)).result == DENIED  # not armed
@@ -521,3 +578,40 @@ def test_random_commands_and_params_always_answered_never_raise(station):
         assert spec.minimum <= ap.params.get(name) <= spec.maximum
     for m in sent:  # everything produced can be encoded
         m.pack(M.MAVLink(None, 1, 1))
+
+
+def test_streams_run_on_simulated_time_when_it_races_and_on_wall_time_when_it_stalls(station):
+    """Lockstep faster than real time: a ground station still gets ATTITUDE at 50 Hz of flight
+    (PX4's streams run on the simulator's clock); with the simulator stalled, at 50 Hz of wall
+    time, and the heartbeat keeps coming."""
+    ap, gcs = station
+    exchange(ap, gcs, M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), "HEARTBEAT")
+    gcs.poll(0.05)
+    est = ap.estimate
+
+    def drain(kind: str) -> int:
+        time.sleep(0.02)
+        return sum(m.get_type() == kind for m in gcs.poll(0.02))
+
+    # 10 s of flight, one 4 ms sample per step as hil-fc steps, as fast as this loop goes
+    t0, sim0, n = time.monotonic(), ap.sim_time_s, 0
+    for k in range(1, 2501):
+        ap.update_vehicle(sim0 + 0.004 * k, est, True)
+        ap.step()
+        if k % 50 == 0:
+            n += sum(m.get_type() == "ATTITUDE" for m in gcs.poll(0.0))
+    ap.step()
+    n += drain("ATTITUDE")
+    wall = time.monotonic() - t0
+    assert wall < 5.0  # faster than real time, else this checks nothing
+    assert 0.9 * 500 <= n <= 1.05 * 500 + 50 * wall, (n, wall)
+    # simulator stalled: wall time
+    t0, n, n_hb = time.monotonic(), 0, 0
+    while time.monotonic() - t0 < 2.05:
+        ap.step()
+        for m in gcs.poll(0.0):
+            n += m.get_type() == "ATTITUDE"
+            n_hb += m.get_type() == "HEARTBEAT"
+        time.sleep(0.001)
+    assert 0.85 * 100 <= n <= 1.05 * 100, n
+    assert 2 <= n_hb <= 3

@@ -282,3 +282,36 @@ def test_random_bytes_and_mutated_frames_never_raise():
         assert c["drop_bad_crc"] + c["drop_malformed"] + c["drop_unknown_id"] > 100
     finally:
         link.close()
+
+
+def test_corked_udp_frames_leave_as_few_datagrams_that_pymavlink_reads_whole():
+    """cork()/flush() on UDP: whole frames packed into datagrams of at most 1400 bytes (as PX4
+    batches its UDP output); a pymavlink reader gets every frame, in order."""
+    port = free_port(socket.SOCK_DGRAM)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", port))
+    rx.settimeout(1.0)
+    link = Link(f"udpout:127.0.0.1:{port}", name="tx")
+    try:
+        link.cork()
+        for i in range(100):
+            link.send(mavlink2.MAVLink_attitude_message(i, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
+        held = 100 - link.counters()["tx_frames"]
+        assert 0 < held < 100  # full datagrams left, the last one waits for flush()
+        link.flush()
+        datagrams = []
+        while True:
+            try:
+                datagrams.append(rx.recv(65536))
+            except TimeoutError:
+                break
+        assert 1 < len(datagrams) <= 4 and max(map(len, datagrams)) <= 1400
+        reader = encoder()
+        got = [m for d in datagrams for m in reader.parse_buffer(d) or []]
+        assert [m.time_boot_ms for m in got] == list(range(100))
+        assert link.counters()["tx_frames"] == 100
+        link.send(heartbeat())  # uncorked again: sent at once
+        assert link.counters()["tx_frames"] == 101
+    finally:
+        link.close()
+        rx.close()

@@ -36,9 +36,10 @@ SYSID, COMPID = 1, 1
 M = mavlink2
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Estimate:
-    """State estimate handed to the control law and telemetry.
+    """State estimate handed to the control law and telemetry (built at every control step, so
+    not frozen: a frozen dataclass takes four times longer to build; do not modify one).
 
     pos_ned: position about the origin (m); vel_ned (m/s); quat: body-to-NED (w, x, y, z);
     rates: body rates FRD (rad/s); time_s: time of validity (s).
@@ -114,6 +115,8 @@ class Autopilot:
         self.actuator: ActuatorCommand | None = None
         self.attitude_setpoint: tuple[float, float, float] | None = None  # from the law (rad)
         self._last_gcs_rx: float | None = None  # wall clock
+        self._clock = self._clock_wall = time.monotonic()  # telemetry streams' clock
+        self._clock_sim = 0.0
         self.counts = {"commands": 0, "acks_not_accepted": 0, "not_for_us": 0, "params": 0,
                        "refused_sysid": 0, "refused_frames": 0}  # fmt: skip
 
@@ -158,26 +161,29 @@ class Autopilot:
     def status(self, now: float | None = None) -> Status:
         """The state machine's view of the vehicle now."""
         e = self.estimate
-        return Status(
-            time_s=self.sim_time_s,
-            pos_ned=None if e is None else e.pos_ned,
-            vel_ned=None if e is None else e.vel_ned,
-            yaw=0.0 if e is None else tm.yaw_of(e.quat),
-            ready=self.ready(now),
-            gcs_silence_s=self.gcs_silence_s(now),
-        )
+        ready = self.ready(now)
+        silence = self.gcs_silence_s(now)
+        if e is None:
+            return Status(self.sim_time_s, None, None, 0.0, ready, silence)
+        return Status(self.sim_time_s, e.pos_ned, e.vel_ned, tm.yaw_of(e.quat), ready, silence)
 
     # ------------------------------------------------------------------ the loop
 
-    def update_state_machine(self, now: float | None = None) -> None:
-        """Automatic transitions (call once per control step, before asking for the target)."""
-        self.sm.update(self.status(now))
-        self.mission.update(self.status(now))
+    def update_state_machine(self, now: float | None = None) -> Status:
+        """Automatic transitions (call once per control step, before asking for the target);
+        returns the status they were made on."""
+        status = self.status(now)
+        self.sm.update(status)
+        self.mission.update(status)
+        return status
 
     def step(self, now: float | None = None) -> None:
         """Serve every ground-station link: incoming messages, then due streams."""
-        now = time.monotonic() if now is None else now
+        if now is None:
+            now = time.monotonic()
+        clock = self._stream_clock(now)
         for gl in self.links:
+            gl.link.cork()  # this turn's answers and streams leave in as few datagrams as fit
             try:
                 for msg in gl.link.poll(0.0):
                     if not self._allowed(msg):
@@ -188,11 +194,26 @@ class Autopilot:
                     self._handle(gl, msg, now)
             except Exception:  # noqa: BLE001 - never let one bad message stop the autopilot
                 log.exception("%s: message handling failed", gl.link.name)
-            for msg_id in gl.streams.due(now):
-                out = self.build(msg_id, now)
-                if out is not None and out is not NotImplemented:
-                    gl.link.send(out)
+            try:
+                for msg_id in gl.streams.due(clock):
+                    out = self.build(msg_id, now)
+                    if out is not None and out is not NotImplemented:
+                        gl.link.send(out)
+            finally:
+                gl.link.flush()
         self.mission.step(now)
+
+    def _stream_clock(self, now: float) -> float:
+        """The clock the telemetry streams run on: it advances by whichever of wall and
+        simulated time advanced more since the last call. Running in lockstep faster than real
+        time, streams keep their rates in simulated time, as PX4's do (its clock is the
+        simulator's), so a ground station sees a 10 Hz position at 10 Hz of flight; with the
+        simulator stalled or away they keep them in wall time (heartbeats, health)."""
+        d_wall = now - self._clock_wall
+        d_sim = self.sim_time_s - self._clock_sim  # negative after a simulation restart
+        self._clock_wall, self._clock_sim = now, self.sim_time_s
+        self._clock += max(0.0, d_wall, d_sim)
+        return self._clock
 
     def close(self) -> None:
         """Close every ground-station link."""

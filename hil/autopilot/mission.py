@@ -329,6 +329,15 @@ class Phase(Enum):
     DONE = "done"
 
 
+# Enum members as module constants: reading an attribute of an Enum class is slow (about 0.3 us
+# on Python 3.11) and the executor runs at every control step.
+_PH_IDLE, _PH_TAKEOFF, _PH_FLY, _PH_HOLD, _PH_WAIT, _PH_LAND, _PH_DONE = (
+    Phase.IDLE, Phase.TAKEOFF, Phase.FLY, Phase.HOLD, Phase.WAIT, Phase.LAND, Phase.DONE)
+_ST_DISARMED, _ST_ARMED, _ST_TAKING_OFF, _ST_MISSION, _ST_LANDING, _ST_LANDED = (
+    FlightState.DISARMED, FlightState.ARMED, FlightState.TAKING_OFF, FlightState.MISSION,
+    FlightState.LANDING, FlightState.LANDED)
+
+
 @dataclass(slots=True)
 class _Leg:
     seq: int
@@ -372,7 +381,7 @@ class MissionExecutor:
         self._on_current = on_current
         self.items: list[WireItem] = []
         self.current = 0
-        self.phase = Phase.IDLE
+        self.phase = _PH_IDLE
         self.started = False
         self.finished = False
         self.reached: list[int] = []
@@ -394,8 +403,8 @@ class MissionExecutor:
         self.speed = DEFAULT_SPEED_M_S
         self._leg = None
         self._takeoff_seq = self._land_seq = None
-        if self.phase not in (Phase.TAKEOFF, Phase.LAND):
-            self.phase = Phase.IDLE
+        if self.phase not in (_PH_TAKEOFF, _PH_LAND):
+            self.phase = _PH_IDLE
         self._on_current()
 
     def set_current(self, seq: int) -> bool:
@@ -405,8 +414,8 @@ class MissionExecutor:
         self.current = seq
         self.finished = False
         self._leg = None
-        if self.phase in (Phase.FLY, Phase.HOLD, Phase.WAIT, Phase.DONE):
-            self.phase = Phase.IDLE
+        if self.phase in (_PH_FLY, _PH_HOLD, _PH_WAIT, _PH_DONE):
+            self.phase = _PH_IDLE
         self._on_current()
         return True
 
@@ -429,44 +438,44 @@ class MissionExecutor:
     def update(self, status: Status) -> None:
         """Advance the mission at simulation time ``status.time_s``."""
         t = status.time_s
-        dt = 0.0 if self._t is None else min(0.1, max(0.0, t - self._t))
-        self._t = t
+        t_prev, self._t = self._t, t
         sm = self.sm
-        if self.phase is Phase.LAND and sm.state in (FlightState.LANDED, FlightState.DISARMED):
+        if self.phase is _PH_LAND and sm.state in (_ST_LANDED, _ST_DISARMED):
             if self._land_seq is not None:
                 self._complete(self._land_seq, status, advance=False)
             self._finish("landed")
             return
         if not sm.mission:
-            if self.phase not in (Phase.IDLE, Phase.DONE):
+            if self.phase not in (_PH_IDLE, _PH_DONE):
                 log.info("mission paused at item %d (%s)", self.current, sm.state.value)
-                self.phase = Phase.IDLE
+                self.phase = _PH_IDLE
                 self._leg = None
             return
         if not self.items or status.pos_ned is None:
             return
-        if sm.state is FlightState.DISARMED:
+        if sm.state is _ST_DISARMED:
             return  # mission mode selected; the take-off follows the arming
-        if sm.state is FlightState.ARMED:
+        if sm.state is _ST_ARMED:
             self._take_off(status)
             return
-        if sm.state is FlightState.TAKING_OFF:
-            self.phase = Phase.TAKEOFF
+        if sm.state is _ST_TAKING_OFF:
+            self.phase = _PH_TAKEOFF
             return
-        if sm.state is FlightState.LANDING:
-            self.phase = Phase.LAND
+        if sm.state is _ST_LANDING:
+            self.phase = _PH_LAND
             return
-        if sm.state is not FlightState.MISSION:
+        if sm.state is not _ST_MISSION:
             return
-        if self.phase is Phase.TAKEOFF:
-            self.phase = Phase.IDLE
+        if self.phase is _PH_TAKEOFF:
+            self.phase = _PH_IDLE
             if self._takeoff_seq is not None:
                 seq, self._takeoff_seq = self._takeoff_seq, None
                 self._complete(seq, status)
-                if self.phase is not Phase.IDLE:
+                if self.phase is not _PH_IDLE:
                     return
-        if self.phase is Phase.IDLE or self._leg is None and self.phase is Phase.FLY:
+        if self.phase is _PH_IDLE or self._leg is None and self.phase is _PH_FLY:
             self._begin(status)
+        dt = 0.0 if t_prev is None else min(0.1, max(0.0, t - t_prev))
         self._fly(status, t, dt)
 
     # ------------------------------------------------------------------ helpers
@@ -509,7 +518,7 @@ class MissionExecutor:
         alt = self.sm.altitude(target)
         out = self.sm.mission_takeoff(status, alt, ne)
         if out.accepted:
-            self.phase = Phase.TAKEOFF
+            self.phase = _PH_TAKEOFF
             log.info("mission take-off to %.2f m", alt)
         else:
             log.warning("mission take-off refused: %s", out.reason)
@@ -534,7 +543,7 @@ class MissionExecutor:
                         log.warning("mission item %d: %s", self.current, text)
                         self._on_text(text)
                 self._complete(self.current, status)
-                if self.phase is not Phase.IDLE:
+                if self.phase is not _PH_IDLE:
                     return
                 continue
             break
@@ -565,7 +574,7 @@ class MissionExecutor:
                 if math.isfinite(item.param4):
                     yaw = math.radians(item.param4)
         self._leg = _Leg(self.current, start, end, radius, hold, yaw, land_after)
-        self.phase = Phase.FLY
+        self.phase = _PH_FLY
         log.info("mission item %d (%s): leg of %.1f m at %.1f m/s", self.current,
                  command_name(cmd), float(np.linalg.norm(end - start)), self.speed)  # fmt: skip
 
@@ -574,7 +583,7 @@ class MissionExecutor:
         if leg is None:
             return
         pos = np.asarray(status.pos_ned, dtype=float)
-        if self.phase is Phase.FLY:
+        if self.phase is _PH_FLY:
             d = leg.end - leg.start
             length = float(np.linalg.norm(d))
             if length < 1e-6:
@@ -594,10 +603,10 @@ class MissionExecutor:
                     self._land(status, leg.seq, (float(leg.end[0]), float(leg.end[1])))
                     return
                 self._hold_until = t + leg.hold_s
-                self.phase = Phase.HOLD
-        if self.phase in (Phase.HOLD, Phase.WAIT):
+                self.phase = _PH_HOLD
+        if self.phase in (_PH_HOLD, _PH_WAIT):
             self.sm.set_mission_point(leg.end, leg.yaw, self.speed)
-            if self.phase is Phase.HOLD and t >= self._hold_until:
+            if self.phase is _PH_HOLD and t >= self._hold_until:
                 self._complete(leg.seq, status)
 
     def _complete(self, seq: int, status: Status, advance: bool = True) -> None:
@@ -608,15 +617,15 @@ class MissionExecutor:
             return
         item = self.items[seq] if seq < len(self.items) else None
         if item is not None and not item.autocontinue and item.command in NAV_COMMANDS:
-            self.phase = Phase.WAIT
+            self.phase = _PH_WAIT
             log.info("mission item %d: autocontinue off, holding", seq)
             return
         self.current = seq + 1
         self._leg = None
-        self.phase = Phase.IDLE
+        self.phase = _PH_IDLE
         if self.current < len(self.items):
             self._on_current()
-        if self.sm.state is FlightState.MISSION:
+        if self.sm.state is _ST_MISSION:
             self._begin(status)
 
     def _land(self, status: Status, seq: int | None, ne: tuple[float, float] | None) -> None:
@@ -629,11 +638,11 @@ class MissionExecutor:
             return
         self._land_seq = seq
         self._leg = None
-        self.phase = Phase.LAND
+        self.phase = _PH_LAND
         log.info("mission: landing%s", "" if seq is None else f" (item {seq})")
 
     def _finish(self, why: str) -> None:
-        self.phase = Phase.DONE
+        self.phase = _PH_DONE
         self.finished = True
         self._land_seq = None
         self.current = max(0, len(self.items) - 1)
@@ -727,7 +736,10 @@ class MissionManager:
 
     def step(self, now: float | None = None) -> None:
         """Retries and time-outs of an upload, MISSION_CURRENT at 1 Hz (wall clock)."""
-        now = time.monotonic() if now is None else now
+        if now is None:
+            now = time.monotonic()
+        if self._upload is None and now < self._next_current:
+            return  # nothing due (what _step would find)
         try:
             self._step(now)
         except Exception:  # noqa: BLE001 - the mission must not take the autopilot down

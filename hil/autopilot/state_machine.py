@@ -70,18 +70,32 @@ class FlightState(Enum):
 
     @property
     def in_air(self) -> bool:
-        return self in (
-            FlightState.TAKING_OFF, FlightState.HOVER, FlightState.MISSION, FlightState.LANDING,
-        )  # fmt: skip
+        return self in _IN_AIR
+
+
+# The members as module constants: reading an attribute of an Enum class is slow (about 0.3 us
+# on Python 3.11) and the state machine reads several at every control step.
+_DISARMED, _ARMED, _TAKING_OFF, _HOVER, _MISSION, _LANDING, _LANDED = (
+    FlightState.DISARMED, FlightState.ARMED, FlightState.TAKING_OFF, FlightState.HOVER,
+    FlightState.MISSION, FlightState.LANDING, FlightState.LANDED,
+)  # fmt: skip
+_IN_AIR = (_TAKING_OFF, _HOVER, _MISSION, _LANDING)
+_LANDED_STATE = {
+    _TAKING_OFF: mavlink2.MAV_LANDED_STATE_TAKEOFF,
+    _HOVER: mavlink2.MAV_LANDED_STATE_IN_AIR,
+    _MISSION: mavlink2.MAV_LANDED_STATE_IN_AIR,
+    _LANDING: mavlink2.MAV_LANDED_STATE_LANDING,
+}
 
 
 class Params(Protocol):
     def get(self, name: str) -> float: ...
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Status:
-    """What the state machine sees at one instant.
+    """What the state machine sees at one instant (built at every control step, so not frozen:
+    a frozen dataclass takes four times longer to build; do not modify one).
 
     time_s: clock (s); pos_ned, vel_ned: estimate (m, m/s), None without one; yaw (rad);
     ready: estimator and sensors healthy (pre-arm checks pass);
@@ -151,26 +165,22 @@ class FlightStateMachine:
     _touchdown_since: float | None = None
     _link_lost_at: float | None = None
     _last_time: float = 0.0
+    _target_cache: tuple | None = field(default=None, repr=False, compare=False)
 
     # ------------------------------------------------------------------ queries
 
     @property
     def armed(self) -> bool:
-        return self.state is not FlightState.DISARMED
+        return self.state is not _DISARMED
 
     @property
     def landed_state(self) -> int:
         """MAV_LANDED_STATE of the current state."""
-        return {
-            FlightState.TAKING_OFF: mavlink2.MAV_LANDED_STATE_TAKEOFF,
-            FlightState.HOVER: mavlink2.MAV_LANDED_STATE_IN_AIR,
-            FlightState.MISSION: mavlink2.MAV_LANDED_STATE_IN_AIR,
-            FlightState.LANDING: mavlink2.MAV_LANDED_STATE_LANDING,
-        }.get(self.state, mavlink2.MAV_LANDED_STATE_ON_GROUND)
+        return _LANDED_STATE.get(self.state, mavlink2.MAV_LANDED_STATE_ON_GROUND)
 
     def altitude(self, pos_ned: np.ndarray) -> float:
         """Height above home (m) of an NED position."""
-        return float(self.home_ned[2] - pos_ned[2])
+        return float(self.home_ned[2]) - float(pos_ned[2])
 
     @property
     def point(self) -> np.ndarray:
@@ -183,21 +193,34 @@ class FlightStateMachine:
         return self._yaw
 
     def target(self) -> Target | None:
-        """What the law must track now, or None when it must not run (on the ground)."""
+        """What the law must track now, or None when it must not run (on the ground).
+
+        The same Target is returned while nothing it holds changes (its ``pos_ned`` is a copy
+        of the hold point: read it, do not write it)."""
         p = self.params
-        if self.state is FlightState.TAKING_OFF:
-            rates = (p.get("MPC_TKO_SPEED"), p.get("MPC_Z_VEL_MAX_DN"))
-        elif self.state is FlightState.HOVER:
-            rates = (p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_Z_VEL_MAX_DN"))
-        elif self.state is FlightState.LANDING:
-            rates = (p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_LAND_SPEED"))
-        elif self.state is FlightState.MISSION:
-            rates = (p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_Z_VEL_MAX_DN"))
-            return Target(self._point.copy(), self._yaw, float(rates[0]), float(rates[1]),
-                          max(DEFAULT_MAX_SPEED, self._mission_speed))  # fmt: skip
+        state = self.state
+        speed = DEFAULT_MAX_SPEED
+        if state is _TAKING_OFF:
+            up, down = p.get("MPC_TKO_SPEED"), p.get("MPC_Z_VEL_MAX_DN")
+        elif state is _HOVER:
+            up, down = p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_Z_VEL_MAX_DN")
+        elif state is _LANDING:
+            up, down = p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_LAND_SPEED")
+        elif state is _MISSION:
+            up, down = p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_Z_VEL_MAX_DN")
+            speed = max(DEFAULT_MAX_SPEED, self._mission_speed)
         else:
             return None
-        return Target(self._point.copy(), self._yaw, float(rates[0]), float(rates[1]))
+        point, yaw = self._point, self._yaw
+        # cache: the inputs of the last Target, compared by identity (each is a new object when
+        # it changes; the hold point is never modified in place)
+        c = self._target_cache
+        if (c is not None and c[0] is point and c[1] is yaw and c[2] is up and c[3] is down
+                and c[4] is speed):
+            return c[5]
+        out = Target(point.copy(), yaw, float(up), float(down), speed)
+        self._target_cache = (point, yaw, up, down, speed, out)
+        return out
 
     # ------------------------------------------------------------------ commands
 
@@ -210,7 +233,7 @@ class FlightStateMachine:
         self.home_ned = np.array(status.pos_ned, dtype=float)
         self._point = self.home_ned.copy()
         self._yaw = status.yaw
-        self._go(FlightState.ARMED, status.time_s, "arm command")
+        self._go(_ARMED, status.time_s, "arm command")
         return Outcome(ACCEPTED)
 
     def disarm(self, status: Status, force: bool = False) -> Outcome:
@@ -219,7 +242,7 @@ class FlightStateMachine:
             return Outcome(ACCEPTED, "already disarmed")
         if self.state.in_air and not force:
             return Outcome(DENIED, "in air: land first (or force-disarm)")
-        self._go(FlightState.DISARMED, status.time_s, "forced disarm" if force else "disarm")
+        self._go(_DISARMED, status.time_s, "forced disarm" if force else "disarm")
         return Outcome(ACCEPTED)
 
     def takeoff(
@@ -232,7 +255,7 @@ class FlightStateMachine:
         or over ``north_east`` (m)."""
         if not self.armed:
             return Outcome(DENIED, "not armed")
-        if self.state in (FlightState.HOVER, FlightState.MISSION, FlightState.LANDING):
+        if self.state in (_HOVER, _MISSION, _LANDING):
             return Outcome(DENIED, f"already flying ({self.state.value})")
         if not status.ready or status.pos_ned is None:
             return Outcome(TEMPORARILY_REJECTED, "estimator not ready")
@@ -245,9 +268,9 @@ class FlightStateMachine:
             return Outcome(DENIED, "take-off point too far or not finite")
         self._point = np.array([point[0], point[1], self.home_ned[2] - altitude_m])
         self.mission = False
-        if self.state is not FlightState.TAKING_OFF:
+        if self.state is not _TAKING_OFF:
             self._yaw = status.yaw
-            self._go(FlightState.TAKING_OFF, status.time_s, f"take-off to {altitude_m:.2f} m")
+            self._go(_TAKING_OFF, status.time_s, f"take-off to {altitude_m:.2f} m")
         return Outcome(ACCEPTED)
 
     def land(self, status: Status, north_east: tuple[float, float] | None = None) -> Outcome:
@@ -255,10 +278,10 @@ class FlightStateMachine:
         self.mission = False
         if not self.armed:
             return Outcome(DENIED, "not flying")
-        if self.state in (FlightState.LANDING, FlightState.LANDED):
+        if self.state in (_LANDING, _LANDED):
             return Outcome(ACCEPTED, "already landing")
-        if self.state is FlightState.ARMED:
-            self._go(FlightState.LANDED, status.time_s, "land on the ground")
+        if self.state is _ARMED:
+            self._go(_LANDED, status.time_s, "land on the ground")
             return Outcome(ACCEPTED)
         point = self._horizontal(status, north_east)
         if point is None:
@@ -272,11 +295,11 @@ class FlightStateMachine:
         self.failsafe = None if self.failsafe == "link lost" else self.failsafe
         self._link_lost_at = None
         self.mission = False
-        if self.state in (FlightState.TAKING_OFF, FlightState.LANDING, FlightState.MISSION):
+        if self.state in (_TAKING_OFF, _LANDING, _MISSION):
             if status.pos_ned is None:
                 return Outcome(TEMPORARILY_REJECTED, "no position estimate")
             self._point = np.array(status.pos_ned, dtype=float)
-            self._go(FlightState.HOVER, status.time_s, "hold command")
+            self._go(_HOVER, status.time_s, "hold command")
         return Outcome(ACCEPTED)
 
     # ------------------------------------------------------------------ mission mode
@@ -285,17 +308,17 @@ class FlightStateMachine:
         """Select mission mode. Disarmed or on the ground the executor takes off once armed; in
         the air the vehicle goes to MISSION at its hold point (the current position while taking
         off or landing is kept as it is, resp. taken)."""
-        if self.state is FlightState.LANDED:
+        if self.state is _LANDED:
             return Outcome(DENIED, "landed: wait for the auto-disarm, then arm again")
-        if self.state is FlightState.LANDING:
+        if self.state is _LANDING:
             if status.pos_ned is None:
                 return Outcome(TEMPORARILY_REJECTED, "no position estimate")
             self._point = np.array(status.pos_ned, dtype=float)
         self.mission = True
         self.failsafe = None if self.failsafe == "link lost" else self.failsafe
         self._link_lost_at = None
-        if self.state in (FlightState.HOVER, FlightState.LANDING):
-            self._go(FlightState.MISSION, status.time_s, "mission start")
+        if self.state in (_HOVER, _LANDING):
+            self._go(_MISSION, status.time_s, "mission start")
         return Outcome(ACCEPTED)
 
     def mission_takeoff(
@@ -309,7 +332,7 @@ class FlightStateMachine:
 
     def set_mission_point(self, pos_ned: np.ndarray, yaw: float, speed: float) -> None:
         """The executor's hold point (NED, m), yaw (rad) and speed (m/s); only in MISSION."""
-        if self.state is FlightState.MISSION:
+        if self.state is _MISSION:
             self._point = np.array(pos_ned, dtype=float)
             self._yaw = float(yaw)
             self._mission_speed = float(speed)
@@ -319,7 +342,7 @@ class FlightStateMachine:
     ) -> Outcome:
         """The mission's landing: as :meth:`land`, staying in mission mode until touchdown."""
         out = self.land(status, north_east)
-        if out.accepted and self.state is FlightState.LANDING:
+        if out.accepted and self.state is _LANDING:
             self.mission = True
         return out
 
@@ -330,37 +353,40 @@ class FlightStateMachine:
         t = status.time_s
         self._last_time = t
         p = self.params
-        if self.state is FlightState.ARMED:
+        if self.state is _ARMED:
             limit = p.get("COM_DISARM_PRFLT")
             if limit > 0 and t - self._since >= limit:
-                self._go(FlightState.DISARMED, t, "no take-off: auto-disarm")
+                self._go(_DISARMED, t, "no take-off: auto-disarm")
             return
-        if self.state is FlightState.LANDED:
+        if self.state is _LANDED:
             if t - self._since >= p.get("COM_DISARM_LAND"):
-                self._go(FlightState.DISARMED, t, "landed: auto-disarm")
+                self._go(_DISARMED, t, "landed: auto-disarm")
             return
-        if not self.state.in_air:
+        if self.state not in _IN_AIR:
             return
         if status.pos_ned is None or not status.ready:
-            if self.state is not FlightState.LANDING:
+            if self.state is not _LANDING:
                 self.failsafe = "estimator"
                 self.mission = False
                 point = self._point[:2] if status.pos_ned is None else status.pos_ned[:2]
                 self._start_landing(t, point, "failsafe: estimator not healthy")
             return
-        self._check_link(status)
-        alt = self.altitude(status.pos_ned)
-        if self.state is FlightState.TAKING_OFF:
+        if status.gcs_silence_s is not None or self._link_lost_at is not None:
+            self._check_link(status)
+        state = self.state
+        if state is _TAKING_OFF:
+            alt = self.altitude(status.pos_ned)
             if alt >= self.altitude(self._point) - TAKEOFF_TOLERANCE_M:
-                nxt = FlightState.MISSION if self.mission else FlightState.HOVER
+                nxt = _MISSION if self.mission else _HOVER
                 self._go(nxt, t, f"take-off altitude reached ({alt:.2f} m)")
-        elif self.state is FlightState.LANDING:
+        elif state is _LANDING:
+            alt = self.altitude(status.pos_ned)
             vz = abs(float(status.vel_ned[2])) if status.vel_ned is not None else 0.0
             if alt < TOUCHDOWN_ALT_M and vz < TOUCHDOWN_SPEED:
                 if self._touchdown_since is None:
                     self._touchdown_since = t
                 elif t - self._touchdown_since >= TOUCHDOWN_TIME_S:
-                    self._go(FlightState.LANDED, t, f"touchdown ({alt:.2f} m)")
+                    self._go(_LANDED, t, f"touchdown ({alt:.2f} m)")
             else:
                 self._touchdown_since = None
 
@@ -368,11 +394,11 @@ class FlightStateMachine:
         silence = status.gcs_silence_s
         lost = silence is not None and silence >= self.params.get("COM_DL_LOSS_T")
         t = status.time_s
-        if lost and self._link_lost_at is None and self.state is not FlightState.LANDING:
+        if lost and self._link_lost_at is None and self.state is not _LANDING:
             self._link_lost_at = t
             self.failsafe = "link lost"
             self._point = np.array(status.pos_ned, dtype=float)
-            self._go(FlightState.HOVER, t, f"failsafe: ground link lost for {silence:.1f} s")
+            self._go(_HOVER, t, f"failsafe: ground link lost for {silence:.1f} s")
         elif self._link_lost_at is not None:
             if not lost:
                 self._link_lost_at = None
@@ -401,15 +427,15 @@ class FlightStateMachine:
             [float(point[0]), float(point[1]), self.home_ned[2] + LAND_TARGET_BELOW_M]
         )
         self._touchdown_since = None
-        self._go(FlightState.LANDING, t, reason)
+        self._go(_LANDING, t, reason)
 
     def _go(self, new: FlightState, t: float, reason: str) -> None:
         old = self.state
         self.state = new
         self._since = t
-        if new in (FlightState.HOVER, FlightState.LANDED, FlightState.DISARMED):
+        if new in (_HOVER, _LANDED, _DISARMED):
             self.mission = False
-        if new is FlightState.DISARMED:
+        if new is _DISARMED:
             self.failsafe = None
             self._link_lost_at = None
         tr = Transition(t, old, new, reason)

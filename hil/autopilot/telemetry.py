@@ -78,11 +78,15 @@ class SensorHealth:
 
     def imu(self, now: float, fields_updated: int) -> None:
         """Note a HIL_SENSOR with ``fields_updated``."""
-        for bit, fields in ((ACCEL, FIELDS_ACCEL), (GYRO, FIELDS_GYRO), (MAG, FIELDS_MAG)):
-            if fields_updated & fields == fields:
-                self._last[bit] = now
+        last = self._last
+        if fields_updated & FIELDS_ACCEL == FIELDS_ACCEL:
+            last[ACCEL] = now
+        if fields_updated & FIELDS_GYRO == FIELDS_GYRO:
+            last[GYRO] = now
+        if fields_updated & FIELDS_MAG == FIELDS_MAG:
+            last[MAG] = now
         if fields_updated & FIELDS_BARO:
-            self._last[BARO] = now
+            last[BARO] = now
 
     def gps(self, now: float, fix_type: int) -> None:
         """Note a HIL_GPS."""
@@ -91,11 +95,18 @@ class SensorHealth:
 
     def healthy_bits(self, now: float | None = None) -> int:
         """SYS_STATUS health bits of the sensors."""
-        now = time.monotonic() if now is None else now
+        if now is None:
+            now = time.monotonic()
+        last, timeout = self._last, self.timeout_s
         bits = 0
-        for bit, t in self._last.items():
-            if now - t <= self.timeout_s:
-                bits |= bit
+        if now - last[GYRO] <= timeout:
+            bits |= GYRO
+        if now - last[ACCEL] <= timeout:
+            bits |= ACCEL
+        if now - last[MAG] <= timeout:
+            bits |= MAG
+        if now - last[BARO] <= timeout:
+            bits |= BARO
         if now - self._last_gps_fix <= self.gps_timeout_s:
             bits |= GPS
         return bits
@@ -123,16 +134,16 @@ def extended_sys_state(landed_state: int) -> mavlink2.MAVLink_extended_sys_state
 
 
 def _euler(q: np.ndarray) -> tuple[float, float, float]:
-    w, x, y, z = (float(v) for v in q)
+    w, x, y, z = q.tolist() if type(q) is np.ndarray else [float(v) for v in q]
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    return roll, pitch, yaw_of(q)
 
 
 def yaw_of(q: np.ndarray) -> float:
     """Yaw (rad) of a quaternion (w, x, y, z)."""
-    return _euler(q)[2]
+    w, x, y, z = q.tolist() if type(q) is np.ndarray else [float(v) for v in q]
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def attitude(time_boot_ms: int, quat: np.ndarray, rates: np.ndarray) -> object:
@@ -295,6 +306,7 @@ class StreamScheduler:
     def __init__(self) -> None:
         self.intervals: dict[int, float] = {k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()}
         self._next: dict[int, float] = {}
+        self._next_due = -math.inf  # earliest of _next: nothing is due before it
 
     @staticmethod
     def supported(msg_id: int) -> bool:
@@ -313,6 +325,7 @@ class StreamScheduler:
         else:
             self.intervals[msg_id] = max(interval_us * 1e-6, 1.0 / MAX_RATE_HZ)
         self._next.pop(msg_id, None)
+        self._next_due = -math.inf
         return True
 
     def interval_us(self, msg_id: int) -> int:
@@ -322,11 +335,15 @@ class StreamScheduler:
 
     def due(self, now: float) -> list[int]:
         """Streams due at ``now``; each is rescheduled one interval later."""
+        if now < self._next_due:
+            return []
         out = []
+        nexts = self._next
         for msg_id, interval in self.intervals.items():
-            nxt = self._next.get(msg_id, now)
+            nxt = nexts.get(msg_id, now)
             if now >= nxt:
                 out.append(msg_id)
                 # Skip missed slots instead of bursting after a stall.
-                self._next[msg_id] = max(nxt + interval, now - interval / 2 + interval)
+                nexts[msg_id] = max(nxt + interval, now - interval / 2 + interval)
+        self._next_due = min((nexts[k] for k in self.intervals), default=math.inf)
         return out
