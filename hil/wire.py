@@ -31,6 +31,7 @@ from plant.geodesy import Home, LocalGeodetic  # noqa: E402
 from plant.readings import GpsReading, ImuReading, TruthSample, fast_constructor  # noqa: E402
 
 _make_truth = fast_constructor(TruthSample)
+_make_imu = fast_constructor(ImuReading)
 
 __all__ = [
     "ActuatorCommand",
@@ -101,6 +102,9 @@ class ActuatorCommand:
     time_usec: int
 
 
+_make_command = fast_constructor(ActuatorCommand)
+
+
 def _deg_e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
@@ -149,15 +153,15 @@ def imu_to_hil_sensor(
 
 def hil_sensor_to_imu(msg: mavlink2.MAVLink_hil_sensor_message) -> ImuReading:
     """ImuReading (SI, hPa, gauss, body FRD) from a validated HIL_SENSOR."""
-    return ImuReading(
-        time_s=msg.time_usec * 1e-6,
-        accel=np.array((msg.xacc, msg.yacc, msg.zacc)),
-        gyro=np.array((msg.xgyro, msg.ygyro, msg.zgyro)),
-        mag=np.array((msg.xmag, msg.ymag, msg.zmag)),
-        abs_pressure=float(msg.abs_pressure),
-        diff_pressure=float(msg.diff_pressure),
-        pressure_alt=float(msg.pressure_alt),
-        temperature=float(msg.temperature),
+    return _make_imu(
+        msg.time_usec * 1e-6,  # time_s
+        np.array((msg.xacc, msg.yacc, msg.zacc)),  # accel
+        np.array((msg.xgyro, msg.ygyro, msg.zgyro)),  # gyro
+        np.array((msg.xmag, msg.ymag, msg.zmag)),  # mag
+        float(msg.abs_pressure),
+        float(msg.diff_pressure),
+        float(msg.pressure_alt),
+        float(msg.temperature),
     )
 
 
@@ -330,14 +334,9 @@ def hil_actuator_controls_to_command(
 ) -> ActuatorCommand:
     """ActuatorCommand from a validated HIL_ACTUATOR_CONTROLS (channels 0..3; others ignored)."""
     c = msg.controls
-    return ActuatorCommand(
-        throttle=float(c[0]),
-        roll=float(c[1]),
-        pitch=float(c[2]),
-        yaw=float(c[3]),
-        armed=bool(msg.mode & ARMED_FLAG),
-        time_usec=int(msg.time_usec),
-    )
+    # throttle, roll, pitch, yaw, armed, time_usec
+    return _make_command(float(c[0]), float(c[1]), float(c[2]), float(c[3]),
+                         bool(msg.mode & ARMED_FLAG), int(msg.time_usec))
 
 
 def is_lockstep(msg: mavlink2.MAVLink_hil_actuator_controls_message) -> bool:
@@ -378,6 +377,24 @@ def _check_latlon(msg: object) -> str | None:
 
 
 def _validate_hil_sensor(msg: mavlink2.MAVLink_hil_sensor_message) -> str | None:
+    # one fast test (a chained comparison is False for NaN, so it also tests finiteness);
+    # only when it fails, the reasoned checks below say why
+    a, g, m = MAX_ACCEL, MAX_GYRO, MAX_MAG
+    fields = msg.fields_updated
+    if (-a <= msg.xacc <= a and -a <= msg.yacc <= a and -a <= msg.zacc <= a
+            and -g <= msg.xgyro <= g and -g <= msg.ygyro <= g and -g <= msg.zgyro <= g
+            and (not fields & FIELDS_MAG
+                 or (-m <= msg.xmag <= m and -m <= msg.ymag <= m and -m <= msg.zmag <= m))
+            and (not fields & FIELDS_BARO
+                 or (PRESSURE_RANGE_HPA[0] <= msg.abs_pressure <= PRESSURE_RANGE_HPA[1]
+                     and PRESSURE_ALT_RANGE[0] <= msg.pressure_alt <= PRESSURE_ALT_RANGE[1]
+                     and TEMPERATURE_RANGE[0] <= msg.temperature <= TEMPERATURE_RANGE[1]))
+            and math.isfinite(msg.diff_pressure)):
+        return None
+    return _reason_hil_sensor(msg)
+
+
+def _reason_hil_sensor(msg: mavlink2.MAVLink_hil_sensor_message) -> str | None:
     reason = (
         _check_finite_range(msg, ("xacc", "yacc", "zacc"), MAX_ACCEL)
         or _check_finite_range(msg, ("xgyro", "ygyro", "zgyro"), MAX_GYRO)
@@ -410,6 +427,20 @@ def _validate_hil_gps(msg: mavlink2.MAVLink_hil_gps_message) -> str | None:
 
 
 def _validate_hil_state(msg: mavlink2.MAVLink_hil_state_quaternion_message) -> str | None:
+    w, x, y, z = msg.attitude_quaternion
+    g = MAX_GYRO
+    if (math.isfinite(w + x + y + z)
+            and abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) <= QUAT_NORM_TOL
+            and -g <= msg.rollspeed <= g and -g <= msg.pitchspeed <= g
+            and -g <= msg.yawspeed <= g
+            and -900_000_000 <= msg.lat <= 900_000_000
+            and -1_800_000_000 <= msg.lon <= 1_800_000_000
+            and ALT_RANGE_MM[0] <= msg.alt <= ALT_RANGE_MM[1]):
+        return None
+    return _reason_hil_state(msg)
+
+
+def _reason_hil_state(msg: mavlink2.MAVLink_hil_state_quaternion_message) -> str | None:
     q = msg.attitude_quaternion
     if not all(math.isfinite(v) for v in q):
         return f"attitude_quaternion not finite ({list(q)})"

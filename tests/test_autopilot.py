@@ -615,3 +615,35 @@ def test_streams_run_on_simulated_time_when_it_races_and_on_wall_time_when_it_st
         time.sleep(0.001)
     assert 0.85 * 100 <= n <= 1.05 * 100, n
     assert 2 <= n_hb <= 3
+
+
+def test_validators_fast_test_agrees_with_the_reasoned_one():
+    """The simulator messages' validators answer from one fast test and only ask the reasoned
+    checks when it fails: the two must agree on what is accepted."""
+    import random
+
+    from hil import wire
+
+    rng = random.Random(7)
+    specials = [math.nan, math.inf, -math.inf, 1e300, -1e300, 0.0, 1.0, -1.0]
+
+    def value(typical: float) -> float:
+        r = rng.random()
+        if r < 0.15:
+            return rng.choice(specials)
+        if r < 0.3:
+            return typical * rng.uniform(-100, 100)
+        return typical * rng.uniform(-1, 1)
+
+    for _ in range(3000):
+        s = M.MAVLink_hil_sensor_message(
+            1, value(20), value(20), value(20), value(5), value(5), value(5), value(0.5),
+            value(0.5), value(0.5), 1013 + value(300), value(1), value(3000), value(40),
+            rng.choice([0, FIELDS_ALL, 0x3F, 0x1FF]), 0)  # fmt: skip
+        assert (wire._validate_hil_sensor(s) is None) == (wire._reason_hil_sensor(s) is None)
+        q = [value(1) for _ in range(4)] if rng.random() < 0.5 else [1.0, 0.0, 0.0, 0.0]
+        h = M.MAVLink_hil_state_quaternion_message(
+            1, q, value(5), value(5), value(5), rng.randint(-10**9, 10**9),
+            rng.randint(-2 * 10**9, 2 * 10**9), rng.randint(-2 * 10**6, 6 * 10**7),
+            0, 0, 0, 0, 0, 0, 0, 0)  # fmt: skip
+        assert (wire._validate_hil_state(h) is None) == (wire._reason_hil_state(h) is None)

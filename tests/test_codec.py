@@ -90,6 +90,8 @@ def test_encode_equals_pymavlink_pack_and_decode_equals_pymavlink_decode(cls):
             assert _same(getattr(mine, name), getattr(theirs, name)), name
         assert (mine.get_srcSystem(), mine.get_srcComponent(), mine.get_seq()) == (7, 42, seq)
         assert bytes(mine.get_msgbuf()) == want and mine.get_crc() == theirs.get_crc()
+        assert sorted(vars(mine)) == sorted(vars(theirs))  # the same attributes, no more
+        assert mine.to_dict().keys() == theirs.to_dict().keys()
 
 
 def test_decode_stops_at_what_it_does_not_take():
