@@ -344,6 +344,15 @@ def local_geodetic_nb(coef, n, e, d):
     return out[0], out[1], out[2]
 
 
+EXACT_BEYOND_M = 1000.0  # LocalGeodetic.geodetic: pymap3d itself farther than this from home
+
+
+@functools.lru_cache(maxsize=16)
+def local_geodetic(home: Home) -> LocalGeodetic:
+    """The :class:`LocalGeodetic` of ``home``, built once (it costs ~40 pymap3d calls)."""
+    return LocalGeodetic(home)
+
+
 class LocalGeodetic:
     """Fast NED <-> geodetic conversion about a home point for the 250 Hz hot paths.
 
@@ -383,6 +392,16 @@ class LocalGeodetic:
         """(lat deg, lon deg, alt m) of the NED point (`n`, `e`, `d`) (m) given as floats
         (not checked); compiled (:func:`local_geodetic_nb` on ``self.coef``)."""
         return local_geodetic_nb(self.coef, float(n), float(e), float(d))
+
+    def geodetic(self, n: float, e: float, d: float) -> tuple[float, float, float]:
+        """(lat deg, lon deg, alt m) of the NED point (m): the quadratic within
+        ``EXACT_BEYOND_M`` of home (error below 0.1 mm there), pymap3d itself beyond. For
+        the streams that run at the sensor or telemetry rate (GPS fixes, GLOBAL_POSITION_INT),
+        where pymap3d's 0.2 ms a point is a tenth of a lockstep cycle."""
+        if n * n + e * e + d * d <= EXACT_BEYOND_M * EXACT_BEYOND_M:
+            return local_geodetic_nb(self.coef, float(n), float(e), float(d))
+        lat, lon, alt = ned_to_geodetic(self.home, np.array((n, e, d), dtype=float))
+        return float(lat), float(lon), float(alt)
 
     def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
         """NED point (m) of a geodetic position; compiled (:func:`local_geodetic_nb` on

@@ -8,8 +8,10 @@ does not change the IMU noise): the same seed and the same calls give identical 
 
 `SensorSuite.sample` is the 250 Hz hot path (IMU, truth and GNSS from the plant state in one call,
 on Python floats); `imu`, `truth` and `gps` check their array inputs and run the same models. No
-scipy and no pymap3d but for a GNSS fix (10 Hz): the magnetic field is computed once at
-construction and the barometer uses the closed-form ICAO troposphere.
+scipy and no pymap3d on that path: the magnetic field is computed once at construction, the
+barometer uses the closed-form ICAO troposphere, and positions go through
+:class:`plant.geodesy.LocalGeodetic` (pymap3d expanded to second order about home; pymap3d
+itself for a GNSS fix more than 1 km from home).
 """
 
 from __future__ import annotations
@@ -31,7 +33,6 @@ from plant.geodesy import (
     isa_troposphere,
     local_geodetic_nb,
     magnetic_field_ned,
-    ned_to_geodetic,
     pressure_altitude,
     pressure_altitude_nb,
     troposphere_nb,
@@ -623,8 +624,7 @@ class SensorSuite:
         dn, de, dd, dvn, dve, dvd = delayed
         n = self._gps_rng.standard_normal(6).tolist()
         sh, sv, svel = c.gps_pos_noise_h, c.gps_pos_noise_v, c.gps_vel_noise
-        lat, lon, alt = ned_to_geodetic(
-            self.home, np.array((dn + n[0] * sh, de + n[1] * sh, dd + n[2] * sv)))
+        lat, lon, alt = self._local.geodetic(dn + n[0] * sh, de + n[1] * sh, dd + n[2] * sv)
         return GpsReading(
             time_s=t,
             lat_deg=lat,

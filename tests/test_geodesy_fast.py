@@ -22,3 +22,14 @@ def test_fast_conversion_matches_pymap3d(home):
             assert np.max(np.abs(err)) < tol
             back = lg.to_ned(lat, lon, alt)
             assert np.max(np.abs(back - geodetic_to_ned(home, lat, lon, alt))) < tol
+
+
+def test_geodetic_is_the_quadratic_near_home_and_pymap3d_beyond():
+    home = Home(47.397742, 8.545594, 488.0)
+    lg = LocalGeodetic(home)
+    for ned in ((300.0, -200.0, -50.0), (900.0, 100.0, -10.0)):
+        assert lg.geodetic(*ned) == lg.geodetic_of(*ned)
+        exact = ned_to_geodetic(home, np.array(ned))
+        assert abs(lg.geodetic(*ned)[0] - exact[0]) * 111e3 < 1e-4
+    far = (5000.0, 3000.0, -100.0)
+    assert lg.geodetic(*far) == tuple(float(v) for v in ned_to_geodetic(home, np.array(far)))

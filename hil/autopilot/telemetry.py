@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from hil.wire import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG, ActuatorCommand, mavlink2
-from plant.geodesy import Home, ned_to_geodetic
+from plant.geodesy import Home, local_geodetic
 
 __all__ = [
     "DEFAULT_RATES_HZ",
@@ -175,7 +175,8 @@ def global_position_int(
     home_alt_m: float,
 ) -> object:
     """GLOBAL_POSITION_INT: degE7, mm MSL, mm above home, cm/s, heading cdeg."""
-    lat, lon, alt = ned_to_geodetic(origin, np.asarray(pos_ned, dtype=float))
+    n, e, d = (float(v) for v in pos_ned)
+    lat, lon, alt = local_geodetic(origin).geodetic(n, e, d)
     hdg = int(round(math.degrees(yaw_of(quat)) % 360.0 * 100.0)) % 36000
     return mavlink2.MAVLink_global_position_int_message(
         time_boot_ms,
