@@ -54,10 +54,30 @@ SENSOR_HZ = 250
 PHYSICS_HZ = 1000
 TRUTH_EVERY = 1  # HIL_STATE_QUATERNION with every HIL_SENSOR (250 Hz)
 DEFAULT_LINK = "tcpin:127.0.0.1:4560"
-SPIN_S = 0.0003  # realtime: busy-wait this long before each period (7 % of a core at 250 Hz;
-# bounded, so allowed under SCHED_FIFO too)
+SPIN_S = 0.0003  # realtime: busy-wait at least this long before each period (7 % of a core)
+MAX_SPIN_S = 0.002  # ... and at most this (half a core); bounded, so allowed under SCHED_FIFO
 LOCKSTEP_SPIN_S = 0.002  # lockstep: busy-poll this long for the reply before blocking (a VM
 # wakes a process from select 50-100 us late; lockstep has nothing else to do meanwhile)
+
+
+class WakeMargin:
+    """How early to stop waiting in ``select`` before a real-time period, learned online: the
+    99.5th percentile of the last ``window`` timer wake-ups' lateness plus ``SPIN_S``, within
+    [``SPIN_S``, ``MAX_SPIN_S``]. The rest of the wait is a busy-wait."""
+
+    def __init__(self, window: int = SENSOR_HZ) -> None:
+        self.margin_s = SPIN_S
+        self._late: list[float] = []
+        self._window = window
+
+    def note(self, late_s: float) -> None:
+        """A wake-up from a timed wait came ``late_s`` after the time asked for."""
+        self._late.append(late_s)
+        if len(self._late) >= self._window:
+            late = sorted(self._late)
+            self._late.clear()
+            p = late[min(len(late) - 1, int(0.995 * len(late)))]
+            self.margin_s = min(MAX_SPIN_S, max(SPIN_S, p + SPIN_S))
 
 
 @dataclass
@@ -76,6 +96,7 @@ class PlantStats:
     latency_us: deque = field(default_factory=lambda: deque(maxlen=SENSOR_HZ * 600))
     lockstep_steps: int = 0
     lockstep_wall_s: float = 0.0
+    wake_margin_s: float = 0.0  # realtime: the learned busy-wait before each period (s)
 
     def summary(self, link: Link) -> dict:
         j = np.asarray(self.jitter_us) if self.jitter_us else np.zeros(1)
@@ -97,6 +118,7 @@ class PlantStats:
                 "p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
                 "p99": float(np.percentile(lat, 99)), "max": float(np.max(lat)),
                 "mean": float(np.mean(lat))},
+            "wake_margin_us": self.wake_margin_s * 1e6,
             "failsafe_events": self.failsafe_events,
             "link": link.counters(),
         }
@@ -136,6 +158,7 @@ class PlantServer:
         self._stop = False
         self._sent_wall = 0.0
         self.lockstep_spin_s = LOCKSTEP_SPIN_S if spin_allowed() else 0.0
+        self._wake = WakeMargin()
         self._warm_up(Simulator(self.params, x0.copy(), wind=scenario.make_wind(),
                                 dt=1.0 / PHYSICS_HZ), SensorSuite(cfg, home, seed=0))
 
@@ -240,10 +263,18 @@ class PlantServer:
             if (self.realtime or not self._got_lockstep or not self.link.connected
                     or not self.cmd.armed):
                 # pace to the wall clock: wait for commands until shortly before the period
-                # starts, then spin (a sleep or select wakes 50-100 us late, often more)
-                while now < next_t - SPIN_S:
-                    self._take(self.link.poll(next_t - SPIN_S - now))
+                # starts, then spin: select wakes late, by how much depends on the machine
+                # (tens of us on bare metal, up to a millisecond in a virtual machine), so the
+                # margin is learned from the wake-ups themselves
+                margin = self._wake.margin_s
+                while now < next_t - margin:
+                    wake = next_t - margin
+                    got = self.link.poll(wake - now)
                     now = time.perf_counter()
+                    if got:
+                        self._take(got)
+                    else:
+                        self._wake.note(now - wake)
                 while now < next_t:
                     now = time.perf_counter()
                 start = now
@@ -280,6 +311,7 @@ class PlantServer:
                     self.stats.lockstep_wall_s += time.perf_counter() - t_cycle
                 next_t = time.perf_counter()  # real-time pacing, if it resumes, starts now
         self.stats.wall_time_s = time.perf_counter() - t_wall0
+        self.stats.wake_margin_s = self._wake.margin_s
         return self.stats.summary(self.link)
 
     def stop(self, *_args) -> None:

@@ -77,3 +77,19 @@ def test_rt_priority_is_checked_and_none_leaves_scheduling_alone():
     for bad in (0, 100, -5):
         with pytest.raises(ValueError, match="1..99"):
             apply_priority(bad, "test")
+
+
+def test_wake_margin_learns_how_late_this_machine_wakes():
+    from hil.plant_process import MAX_SPIN_S, SPIN_S, WakeMargin
+
+    m = WakeMargin(window=100)
+    assert m.margin_s == SPIN_S
+    for k in range(100):  # wake-ups 0..0.99 ms late: the margin covers the 99.5th percentile
+        m.note(k * 1e-5)
+    assert m.margin_s == pytest.approx(0.99e-3 + SPIN_S)
+    for _ in range(100):  # a quiet machine: back to the floor
+        m.note(1e-6)
+    assert m.margin_s == SPIN_S
+    for _ in range(100):  # never more than the cap, whatever the machine does
+        m.note(0.05)
+    assert m.margin_s == MAX_SPIN_S
