@@ -87,9 +87,9 @@ def test_wake_margin_learns_how_late_this_machine_wakes():
     for k in range(100):  # wake-ups 0..0.99 ms late: the margin covers the 99.5th percentile
         m.note(k * 1e-5)
     assert m.margin_s == pytest.approx(0.99e-3 + SPIN_S)
-    for _ in range(100):  # a quiet machine: back to the floor
+    for _ in range(100):  # a quiet machine: back near the floor
         m.note(1e-6)
-    assert m.margin_s == SPIN_S
+    assert m.margin_s == pytest.approx(SPIN_S + 1e-6)
     for _ in range(100):  # never more than the cap, whatever the machine does
         m.note(0.05)
     assert m.margin_s == MAX_SPIN_S
