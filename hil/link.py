@@ -551,6 +551,10 @@ class Link:
                 sent = sock.send(self._tx)
             except (BlockingIOError, InterruptedError):
                 return
+            except OSError as exc:  # the peer reset or closed: a lost link, never a crash
+                self._counts["tx_dropped"] += 1
+                self._on_disconnect(f"write: {exc}")
+                return
             if sent <= 0:
                 return
             del self._tx[:sent]

@@ -315,3 +315,32 @@ def test_corked_udp_frames_leave_as_few_datagrams_that_pymavlink_reads_whole():
     finally:
         link.close()
         rx.close()
+
+
+def test_a_peer_that_resets_while_frames_are_corked_is_a_lost_link_not_a_crash():
+    """hil-plant corks a sensor period and flushes it; a flight controller killed in between
+    resets the connection (seen as ECONNRESET or EPIPE at the flush)."""
+    import struct
+
+    port = free_port()
+    server = Link(f"tcpin:127.0.0.1:{port}", name="plant")
+    client = socket.create_connection(("127.0.0.1", port))
+    try:
+        end = time.monotonic() + 3
+        while not server.connected and time.monotonic() < end:
+            server.poll(0.05)
+        assert server.connected
+        client.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        client.close()  # RST
+        time.sleep(0.05)
+        for _ in range(3):  # the first write may still be accepted by the kernel
+            server.cork()
+            for _ in range(50):
+                server.send(sensor())
+            server.flush()  # must not raise
+            time.sleep(0.02)
+        assert not server.connected
+        assert server.counters()["disconnects"] == 1
+        server.poll(0.0)  # and it carries on
+    finally:
+        server.close()
