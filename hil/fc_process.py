@@ -53,7 +53,7 @@ from hil.autopilot.autopilot import DEFAULT_GCS_URLS, Autopilot, Estimate
 from hil.autopilot.params import ParamRegistry, Tunable
 from hil.autopilot.state_machine import FlightState, Target, Transition
 from hil.link import Link, LinkError, listen_url, read_signing_key
-from hil.realtime import apply_priority, settle, spin_allowed
+from hil.realtime import add_priority_argument, apply_priority, lockstep_spin_s, settle
 from hil.wire import (
     HIL_ACTUATOR_CONTROLS,
     ActuatorCommand,
@@ -88,8 +88,7 @@ MAX_RANGE_M = (100_000.0, 10_000.0)  # a fix or truth farther from the origin (h
 # vertical, m) is refused: it would be a teleport, and a home there would be out of range
 SIM_HEARTBEAT_S = 1.0
 RACING_GAP_S = 0.0015  # samples closer than this (wall): the plant runs lockstep faster than
-# real time (in real time they come every 4 ms)
-LOCKSTEP_SPIN_S = 0.002  # then busy-poll this long for the next one before blocking
+# real time (in real time they come every 4 ms): then busy-poll for the next one
 _NO_OUTPUT = (0.0, 0.0, 0.0, 0.0)
 _MAX_HORIZONTAL_M, _MAX_VERTICAL_M = MAX_RANGE_M
 _isfinite = math.isfinite
@@ -340,7 +339,7 @@ class FlightController:
         }  # fmt: skip
         self._last_sensor_wall: float | None = None
         self._sample_gap_s = math.inf  # wall time between the last two sensor batches
-        self.spin_allowed = spin_allowed()  # not under SCHED_FIFO (hil/realtime.py)
+        self._lockstep_spin_s = lockstep_spin_s()  # 0 under SCHED_FIFO (hil/realtime.py)
         self._sim_lost_at: float | None = None
         self._sim_hb_next = 0.0
         self.stop_event = threading.Event()
@@ -522,8 +521,8 @@ class FlightController:
                 try:
                     # busy-poll for the next sample while the plant races in lockstep (its
                     # samples then come well inside a period; waking from select costs more)
-                    spin = LOCKSTEP_SPIN_S if self._sample_gap_s < RACING_GAP_S else 0.0
-                    msgs = self.sim.poll(0.002, spin_s=spin if self.spin_allowed else 0.0)
+                    racing = self._sample_gap_s < RACING_GAP_S
+                    msgs = self.sim.poll(0.002, spin_s=self._lockstep_spin_s if racing else 0.0)
                     if msgs:
                         self.handle_sim(msgs, time.monotonic())
                     self.check_sim(time.monotonic())
@@ -607,11 +606,7 @@ def _parser() -> argparse.ArgumentParser:
         "--gcs-sysid", type=int, action="append", metavar="ID",
         help="ground-station system id allowed to command, repeatable (default: any)",
     )  # fmt: skip
-    p.add_argument(
-        "--rt-priority", type=int, metavar="N",
-        help="run under SCHED_FIFO at priority N (1-99), as PX4 does on Linux; needs root or "
-             "CAP_SYS_NICE (default: normal scheduling)",
-    )  # fmt: skip
+    add_priority_argument(p)
     p.add_argument(
         "--bind", metavar="ADDR",
         help="address a listening --sim/--gcs string (tcpin:, udpin:) may bind beyond loopback "

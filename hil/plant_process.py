@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.link import Link, LinkError, listen_url
-from hil.realtime import apply_priority, settle, spin_allowed
+from hil.realtime import add_priority_argument, apply_priority, lockstep_spin_s, settle
 from hil.wire import (
     HIL_GPS,
     HIL_SENSOR,
@@ -56,8 +56,6 @@ TRUTH_EVERY = 1  # HIL_STATE_QUATERNION with every HIL_SENSOR (250 Hz)
 DEFAULT_LINK = "tcpin:127.0.0.1:4560"
 SPIN_S = 0.0003  # realtime: busy-wait at least this long before each period (7 % of a core)
 MAX_SPIN_S = 0.002  # ... and at most this (half a core); bounded, so allowed under SCHED_FIFO
-LOCKSTEP_SPIN_S = 0.002  # lockstep: busy-poll this long for the reply before blocking (a VM
-# wakes a process from select 50-100 us late; lockstep has nothing else to do meanwhile)
 
 
 class WakeMargin:
@@ -96,7 +94,7 @@ class PlantStats:
     latency_us: deque = field(default_factory=lambda: deque(maxlen=SENSOR_HZ * 600))
     lockstep_steps: int = 0
     lockstep_wall_s: float = 0.0
-    wake_margin_s: float = 0.0  # realtime: the learned busy-wait before each period (s)
+    wake: WakeMargin = field(default_factory=WakeMargin)  # realtime: the learned busy-wait
 
     def summary(self, link: Link) -> dict:
         j = np.asarray(self.jitter_us) if self.jitter_us else np.zeros(1)
@@ -118,7 +116,7 @@ class PlantStats:
                 "p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
                 "p99": float(np.percentile(lat, 99)), "max": float(np.max(lat)),
                 "mean": float(np.mean(lat))},
-            "wake_margin_us": self.wake_margin_s * 1e6,
+            "wake_margin_us": self.wake.margin_s * 1e6,
             "failsafe_events": self.failsafe_events,
             "link": link.counters(),
         }
@@ -157,8 +155,7 @@ class PlantServer:
         self._hb_next = 0.0
         self._stop = False
         self._sent_wall = 0.0
-        self.lockstep_spin_s = LOCKSTEP_SPIN_S if spin_allowed() else 0.0
-        self._wake = WakeMargin()
+        self.lockstep_spin_s = lockstep_spin_s()
         self._warm_up(Simulator(self.params, x0.copy(), wind=scenario.make_wind(),
                                 dt=1.0 / PHYSICS_HZ), SensorSuite(cfg, home, seed=0))
 
@@ -266,7 +263,7 @@ class PlantServer:
                 # starts, then spin: select wakes late, by how much depends on the machine
                 # (tens of us on bare metal, up to a millisecond in a virtual machine), so the
                 # margin is learned from the wake-ups themselves
-                margin = self._wake.margin_s
+                margin = self.stats.wake.margin_s
                 while now < next_t - margin:
                     wake = next_t - margin
                     got = self.link.poll(wake - now)
@@ -274,7 +271,7 @@ class PlantServer:
                     if got:
                         self._take(got)
                     else:
-                        self._wake.note(now - wake)
+                        self.stats.wake.note(now - wake)
                 while now < next_t:
                     now = time.perf_counter()
                 start = now
@@ -311,7 +308,6 @@ class PlantServer:
                     self.stats.lockstep_wall_s += time.perf_counter() - t_cycle
                 next_t = time.perf_counter()  # real-time pacing, if it resumes, starts now
         self.stats.wall_time_s = time.perf_counter() - t_wall0
-        self.stats.wake_margin_s = self._wake.margin_s
         return self.stats.summary(self.link)
 
     def stop(self, *_args) -> None:
@@ -336,9 +332,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bind", metavar="ADDR",
                     help="address a listening --link (tcpin:, udpin:) may bind beyond loopback "
                          "(default 127.0.0.1 only; see docs/safety.md)")
-    ap.add_argument("--rt-priority", type=int, metavar="N",
-                    help="run under SCHED_FIFO at priority N (1-99), as PX4 does on Linux; "
-                         "needs root or CAP_SYS_NICE (default: normal scheduling)")
+    add_priority_argument(ap)
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO,

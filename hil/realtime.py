@@ -5,18 +5,34 @@ without them the process says so and carries on at normal priority.
 
 The kernel's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by default)
 still leaves the rest of the machine 5 % of each core if a real-time loop ever spun; ours block
-in ``select`` between periods and busy-wait at most ``hil.plant_process.SPIN_S`` per period.
+in ``select`` between periods and busy-wait at most ``hil.plant_process.MAX_SPIN_S`` per period
+in real time, and not at all in lockstep (:func:`lockstep_spin_s`).
 """
 
 from __future__ import annotations
 
+import argparse
 import gc
 import logging
 import os
 
-__all__ = ["apply_priority", "settle", "spin_allowed"]
+__all__ = ["LOCKSTEP_SPIN_S", "add_priority_argument", "apply_priority", "lockstep_spin_s",
+           "settle", "spin_allowed"]
+
+# Lockstep: how long hil-plant and hil-fc busy-poll for the other's answer before blocking in
+# select (a VM wakes a process from select 50-100 us late; lockstep has nothing else to do).
+LOCKSTEP_SPIN_S = 0.002
 
 log = logging.getLogger(__name__)
+
+
+def add_priority_argument(parser: argparse.ArgumentParser) -> None:
+    """The ``--rt-priority N`` option of hil-plant and hil-fc (see :func:`apply_priority`)."""
+    parser.add_argument(
+        "--rt-priority", type=int, metavar="N",
+        help="run under SCHED_FIFO at priority N (1-99), as PX4 does on Linux; needs root or "
+             "CAP_SYS_NICE (default: normal scheduling)",
+    )  # fmt: skip
 
 
 def apply_priority(priority: int | None, name: str) -> str:
@@ -58,3 +74,9 @@ def spin_allowed() -> bool:
         return os.sched_getscheduler(0) not in (os.SCHED_FIFO, os.SCHED_RR)
     except (AttributeError, OSError):
         return True
+
+
+def lockstep_spin_s() -> float:
+    """How long a lockstep wait busy-polls in this process: ``LOCKSTEP_SPIN_S``, or 0 under
+    ``SCHED_FIFO`` (see :func:`spin_allowed`)."""
+    return LOCKSTEP_SPIN_S if spin_allowed() else 0.0
