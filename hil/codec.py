@@ -153,8 +153,8 @@ def codec_for(msg_id: int) -> Codec | None:
     return codec
 
 
-def decode_frames(data: bytes | bytearray | memoryview, start: int = 0) -> tuple[list[Any], int]:
-    """Decode the whole, valid, unsigned MAVLink 2 frames at the head of ``data[start:]``.
+def decode_frames(data: bytes | bytearray | memoryview) -> tuple[list[Any], int]:
+    """Decode the whole, valid, unsigned MAVLink 2 frames at the head of ``data``.
 
     Returns the messages and the offset of the first byte not taken: the end of the data, or
     the start of anything a codec does not take (another protocol version, a signed frame, a
@@ -163,7 +163,7 @@ def decode_frames(data: bytes | bytearray | memoryview, start: int = 0) -> tuple
     """
     out: list[Any] = []
     n = len(data)
-    i = start
+    i = 0
     while i + HEADER_LEN + CRC_LEN <= n and data[i] == MAGIC_V2:
         mlen = data[i + 1]
         end = i + HEADER_LEN + mlen + CRC_LEN

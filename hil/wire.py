@@ -15,7 +15,6 @@ give a reason string (the message is then dropped, never applied).
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 from dataclasses import dataclass
@@ -27,7 +26,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from hil.codec import codec_for  # noqa: E402
-from plant.geodesy import Home, LocalGeodetic  # noqa: E402
+from plant.geodesy import Home, LocalGeodetic, local_geodetic  # noqa: E402
 from plant.readings import GpsReading, ImuReading, TruthSample, fast_constructor  # noqa: E402
 
 _make_truth = fast_constructor(TruthSample)
@@ -83,6 +82,8 @@ PRESSURE_RANGE_HPA = (10.0, 1200.0)
 PRESSURE_ALT_RANGE = (-1_000.0, 30_000.0)  # m
 TEMPERATURE_RANGE = (-90.0, 150.0)  # degC
 ALT_RANGE_MM = (-1_000_000, 50_000_000)  # -1 km .. 50 km
+LAT_RANGE_E7 = (-900_000_000, 900_000_000)  # degE7
+LON_RANGE_E7 = (-1_800_000_000, 1_800_000_000)  # degE7
 QUAT_NORM_TOL = 0.1
 
 
@@ -243,17 +244,14 @@ def truth_to_hil_state(truth: TruthSample) -> mavlink2.MAVLink_hil_state_quatern
     return HIL_STATE_QUATERNION.cls(*hil_state_fields(truth))
 
 
-@functools.lru_cache(maxsize=8)
-def _local_of(origin: Home) -> LocalGeodetic:
-    return LocalGeodetic(origin)
-
-
 _last_local: list = [None, None]  # (origin, its LocalGeodetic): the hot path's one origin
 
 
 def _local(origin: Home) -> LocalGeodetic:
+    # plant.geodesy.local_geodetic's cache hashes the Home at each call; the hot path has one
+    # origin object, so it is compared by identity first
     if _last_local[0] is not origin:
-        _last_local[:] = [origin, _local_of(origin)]
+        _last_local[:] = [origin, local_geodetic(origin)]
     return _last_local[1]
 
 
@@ -367,9 +365,9 @@ def _check_between(name: str, value: float, bounds: tuple[float, float]) -> str 
 
 
 def _check_latlon(msg: object) -> str | None:
-    if not -900_000_000 <= msg.lat <= 900_000_000:
+    if not LAT_RANGE_E7[0] <= msg.lat <= LAT_RANGE_E7[1]:
         return f"lat {msg.lat} degE7 out of range"
-    if not -1_800_000_000 <= msg.lon <= 1_800_000_000:
+    if not LON_RANGE_E7[0] <= msg.lon <= LON_RANGE_E7[1]:
         return f"lon {msg.lon} degE7 out of range"
     if not ALT_RANGE_MM[0] <= msg.alt <= ALT_RANGE_MM[1]:
         return f"alt {msg.alt} mm out of range"
@@ -433,8 +431,8 @@ def _validate_hil_state(msg: mavlink2.MAVLink_hil_state_quaternion_message) -> s
             and abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) <= QUAT_NORM_TOL
             and -g <= msg.rollspeed <= g and -g <= msg.pitchspeed <= g
             and -g <= msg.yawspeed <= g
-            and -900_000_000 <= msg.lat <= 900_000_000
-            and -1_800_000_000 <= msg.lon <= 1_800_000_000
+            and LAT_RANGE_E7[0] <= msg.lat <= LAT_RANGE_E7[1]
+            and LON_RANGE_E7[0] <= msg.lon <= LON_RANGE_E7[1]
             and ALT_RANGE_MM[0] <= msg.alt <= ALT_RANGE_MM[1]):
         return None
     return _reason_hil_state(msg)
