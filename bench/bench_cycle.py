@@ -13,8 +13,6 @@ Run: ``python bench/bench_cycle.py`` (``--small`` for a quick check).
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import socket
 import sys
@@ -26,26 +24,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 os.environ["MAVLINK20"] = "1"
-from _common import machine  # noqa: E402
+from _common import cli, gains_file, machine  # noqa: E402
+
+from tests.hil_helpers import free_port  # noqa: E402
 
 PARTS = ("plant.send_sensors", "fc.poll", "fc.handle_sim", "fc.check_sim", "fc.autopilot.step",
          "plant.poll", "plant.take", "plant.advance")
-
-
-def _port(kind: int = socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _gains(tmp: Path) -> str:
-    from controller.law import make_law
-
-    g = Path(os.environ.get("SAUCER_GAINS", "saucer_gains.json"))
-    if not g.exists():
-        g = tmp / "gains.json"
-        make_law(str(g))
-    return str(g.resolve())
 
 
 def cycle(cycles: int, estimator: bool = False, gcs: bool = False) -> dict:
@@ -58,14 +42,14 @@ def cycle(cycles: int, estimator: bool = False, gcs: bool = False) -> dict:
     from plant.scenario import load_scenario
 
     with tempfile.TemporaryDirectory() as d:
-        gains = _gains(Path(d))
-        port = _port()
+        gains = str(gains_file(Path(d)))
+        port = free_port()
         plant_link = Link(f"tcpin:127.0.0.1:{port}", source_system=1, source_component=51,
                           name="sim-link")
         plant = PlantServer(plant_link, load_scenario("paper"), load_params())
         est = load_factory("controller.estimator:make_estimator")() if estimator else None
         fc = FlightController(make_law(gains), sim_url=f"tcp:127.0.0.1:{port}",
-                              gcs_urls=[f"udpout:127.0.0.1:{_port(socket.SOCK_DGRAM)}"]
+                              gcs_urls=[f"udpout:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"]
                               if gcs else [], estimator=est)
         try:
             return _fly(plant, fc, cycles)
@@ -131,15 +115,8 @@ def run(small: bool = False) -> dict:
             "truth_gcs": cycle(n, gcs=True)}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--small", action="store_true")
-    ap.add_argument("--json", action="store_true")
-    a = ap.parse_args()
-    r = run(a.small)
-    if a.json:
-        print(json.dumps(r, indent=2))
-        return
+def report(r: dict) -> None:
+    """Print the figures."""
     m = r["machine"]
     print(f"One lockstep cycle, both sides in one process, on {m['cpu']} ({m['cores']} cores)")
     for label, key in (("--truth", "truth"), ("estimator", "estimator"),
@@ -149,6 +126,10 @@ def main() -> None:
               "real time at 250 Hz, both sides in turn (target >= 20)")
         for name, us in sorted(c["parts_us"].items(), key=lambda kv: -kv[1]):
             print(f"      {name:20s} {us:7.1f} us")
+
+
+def main() -> None:
+    cli(__doc__.splitlines()[0], run, report)
 
 
 if __name__ == "__main__":

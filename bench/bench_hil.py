@@ -7,7 +7,6 @@ at least 20x real time at 250 Hz; real-time step jitter p99 at most 1 ms.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -17,21 +16,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from _common import machine  # noqa: E402
+from _common import cli, gains_file, machine  # noqa: E402
 
 from tests.hil_helpers import GroundClient, free_port, process  # noqa: E402
-
-
-def _gains(tmp: Path) -> Path:
-    """The gains file hil-fc will fly: $SAUCER_GAINS or ./saucer_gains.json, else designed once
-    into ``tmp`` by the same path hil-fc's default law takes (controller.law.make_law)."""
-    from controller.law import make_law
-
-    g = Path(os.environ.get("SAUCER_GAINS", "saucer_gains.json"))
-    if not g.exists():
-        g = tmp / "gains.json"
-        make_law(str(g))  # designs and writes it
-    return g.resolve()
 
 
 def _run(tmp: Path, gains: Path, duration: float, realtime: bool,
@@ -74,7 +61,7 @@ def _run(tmp: Path, gains: Path, duration: float, realtime: bool,
 def run(small: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        gains = _gains(tmp)
+        gains = gains_file(tmp)
         lock = _run(tmp, gains, 10.0 if small else 60.0, realtime=False)
         lock_est = _run(tmp, gains, 10.0 if small else 60.0, realtime=False, estimator=True)
         rt = _run(tmp, gains, 5.0 if small else 60.0, realtime=True)
@@ -96,15 +83,8 @@ def _fifo_permitted() -> bool:
         return False
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--small", action="store_true")
-    ap.add_argument("--json", action="store_true")
-    a = ap.parse_args()
-    r = run(a.small)
-    if a.json:
-        print(json.dumps(r, indent=2))
-        return
+def report(r: dict) -> None:
+    """Print the figures."""
     m, ls, rt = r["machine"], r["lockstep"], r["realtime"]
     print(f"HIL benchmark on {m['cpu']} ({m['cores']} cores)")
     print(f"  lockstep: x{ls['lockstep_real_time_factor']:.2f} real time while in lockstep "
@@ -125,6 +105,10 @@ def main() -> None:
     mps = ls["plant_messages_per_s"]
     print(f"  MAVLink through hil-plant (lockstep): {mps['sent']:.0f} msg/s out, "
           f"{mps['received']:.0f} msg/s in")
+
+
+def main() -> None:
+    cli(__doc__, run, report)
 
 
 if __name__ == "__main__":

@@ -6,8 +6,6 @@ at least 50,000 steps/s single and 2,000,000 vehicle-steps/s at N = 1000 on 2 co
 
 from __future__ import annotations
 
-import argparse
-import json
 import resource
 import sys
 import time
@@ -16,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine  # noqa: E402
+from _common import cli, machine  # noqa: E402
 
 from plant.params import load_params  # noqa: E402
 from plant.sim import BatchSimulator, Simulator  # noqa: E402
@@ -63,15 +61,8 @@ def run(small: bool = False) -> dict:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--small", action="store_true")
-    ap.add_argument("--json", action="store_true")
-    a = ap.parse_args()
-    r = run(a.small)
-    if a.json:
-        print(json.dumps(r, indent=2))
-        return
+def report(r: dict) -> None:
+    """Print the figures."""
     m = r["machine"]
     print(f"plant benchmark on {m['cpu']} ({m['cores']} cores), Python {m['python']}")
     print(f"  single vehicle, compiled RK4 loop : {r['single_steps_per_s']:>14,.0f} steps/s "
@@ -82,6 +73,10 @@ def main() -> None:
         tgt = "  (target >= 2,000,000)" if n == "1000" else ""
         print(f"  batched N = {n:>6}                : {v:>14,.0f} vehicle-steps/s{tgt}")
     print(f"  peak RSS                          : {r['peak_rss_mb']:.0f} MB")
+
+
+def main() -> None:
+    cli(__doc__, run, report)
 
 
 if __name__ == "__main__":

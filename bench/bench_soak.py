@@ -18,29 +18,22 @@ import argparse
 import json
 import math
 import os
-import signal
-import subprocess
+import socket
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from _common import gains_file, machine  # noqa: E402
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-BIN = Path(sys.executable).parent
+from tests.hil_helpers import free_port, process  # noqa: E402
+
 MAV = mavutil.mavlink
-
-
-def _free_port(kind: int) -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def rss_mb(pid: int) -> float:
@@ -52,35 +45,6 @@ def rss_mb(pid: int) -> float:
     except OSError:
         pass
     return math.nan
-
-
-def _start(args: list[str], log: Path, env: dict) -> subprocess.Popen:
-    return subprocess.Popen([str(BIN / args[0]), *args[1:]], env=env, stdout=log.open("w"),
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            start_new_session=True)  # fmt: skip
-
-
-def _stop(p: subprocess.Popen) -> None:
-    if p.poll() is None:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(5)
-
-
-def _gains() -> str:
-    path = os.environ.get("SAUCER_GAINS")
-    if path:
-        return path
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "saucer-hil"
-    path = str(cache / "fuzz_gains.json")
-    if not Path(path).exists():
-        from controller.law import make_law
-
-        make_law(path)  # designs and writes the gains once
-    return path
 
 
 class _Ground:
@@ -130,52 +94,57 @@ class _Ground:
 
 def soak(minutes: float, sample_s: float = 10.0) -> dict:
     """Fly ``minutes`` of real time and return the figures."""
-    env = dict(os.environ, MAVLINK20="1", SAUCER_GAINS=_gains())
     work = Path(tempfile.mkdtemp(prefix="hil-soak-"))
-    port, gport = _free_port(1), _free_port(2)
+    env = {"SAUCER_GAINS": str(gains_file(work))}
+    port, gport = free_port(), free_port(socket.SOCK_DGRAM)
     duration = minutes * 60.0 + 15.0
     stats = work / "plant.json"
     ground = _Ground(gport)
-    plant = _start(["hil-plant", "--link", f"tcpin:127.0.0.1:{port}", "--scenario", "takeoff",
-                    "--realtime", "--duration", str(duration), "--stats", str(stats)],
-                   work / "plant.log", env)  # fmt: skip
-    fc = _start(["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--gcs",
-                 f"udpout:127.0.0.1:{gport}", "--truth", "--log-interval", "60"],
-                work / "fc.log", env)  # fmt: skip
     samples = []
-    try:
-        if ground.pump(60, lambda m: m.get_type() == "HEARTBEAT") is None:
-            raise RuntimeError(f"no heartbeat from hil-fc (logs in {work})")
-        ground.m.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 3.0, MAV.MAV_PARAM_TYPE_REAL32)
-        ground.m.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", 0.0, MAV.MAV_PARAM_TYPE_REAL32)
-        for _ in range(60):
-            ack = ground.command(400, 1.0)
-            if ack is not None and ack.result == 0:
-                break
-            time.sleep(0.5)
-        ack = ground.command(22, *([math.nan] * 7))
-        if ack is None or ack.result != 0:
-            raise RuntimeError(f"take-off refused: {ack}")
-        t0 = time.monotonic()
-        while ground.alt < 2.8 and time.monotonic() - t0 < 30:
-            ground.pump(0.2)
-        ground.hovering = True
-        start = time.monotonic()
-        while plant.poll() is None and time.monotonic() - start < minutes * 60.0:
-            ground.pump(sample_s)
-            samples.append({"wall_s": time.monotonic() - start, "sim_s": ground.boot_s,
-                            "plant_rss_mb": rss_mb(plant.pid), "fc_rss_mb": rss_mb(fc.pid),
-                            "alt_m": ground.alt})  # fmt: skip
-            s = samples[-1]
-            print(f"  {s['wall_s']:7.0f} s: sim {s['sim_s']:8.1f} s, RSS plant "
-                  f"{s['plant_rss_mb']:.1f} MB, fc {s['fc_rss_mb']:.1f} MB, alt "
-                  f"{s['alt_m']:.2f} m", flush=True)  # fmt: skip
-    finally:
-        _stop(plant)  # first, so that the FC's end is not counted as a failsafe; writes stats
-        _stop(fc)
-        ground.m.close()
+    # entered FC first, so that the plant is stopped first (its stats written) and the FC's
+    # end is not counted as a failsafe
+    with process(["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--gcs",
+                  f"udpout:127.0.0.1:{gport}", "--truth", "--log-interval", "60"], env,
+                 work / "fc.log") as fc, \
+         process(["hil-plant", "--link", f"tcpin:127.0.0.1:{port}", "--scenario", "takeoff",
+                  "--realtime", "--duration", str(duration), "--stats", str(stats)], env,
+                 work / "plant.log") as plant:  # fmt: skip
+        try:
+            _fly(ground, plant, fc, minutes, sample_s, samples, work)
+        finally:
+            ground.m.close()
     st = json.loads(stats.read_text()) if stats.exists() else {}
     return _figures(samples, st, ground, minutes, work)
+
+
+def _fly(ground: _Ground, plant, fc, minutes: float, sample_s: float, samples: list,
+         work: Path) -> None:
+    if ground.pump(60, lambda m: m.get_type() == "HEARTBEAT") is None:
+        raise RuntimeError(f"no heartbeat from hil-fc (logs in {work})")
+    ground.m.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 3.0, MAV.MAV_PARAM_TYPE_REAL32)
+    ground.m.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", 0.0, MAV.MAV_PARAM_TYPE_REAL32)
+    for _ in range(60):
+        ack = ground.command(400, 1.0)
+        if ack is not None and ack.result == 0:
+            break
+        time.sleep(0.5)
+    ack = ground.command(22, *([math.nan] * 7))
+    if ack is None or ack.result != 0:
+        raise RuntimeError(f"take-off refused: {ack}")
+    t0 = time.monotonic()
+    while ground.alt < 2.8 and time.monotonic() - t0 < 30:
+        ground.pump(0.2)
+    ground.hovering = True
+    start = time.monotonic()
+    while plant.poll() is None and time.monotonic() - start < minutes * 60.0:
+        ground.pump(sample_s)
+        samples.append({"wall_s": time.monotonic() - start, "sim_s": ground.boot_s,
+                        "plant_rss_mb": rss_mb(plant.pid), "fc_rss_mb": rss_mb(fc.pid),
+                        "alt_m": ground.alt})  # fmt: skip
+        s = samples[-1]
+        print(f"  {s['wall_s']:7.0f} s: sim {s['sim_s']:8.1f} s, RSS plant "
+              f"{s['plant_rss_mb']:.1f} MB, fc {s['fc_rss_mb']:.1f} MB, alt "
+              f"{s['alt_m']:.2f} m", flush=True)  # fmt: skip
 
 
 def _figures(samples: list[dict], st: dict, ground: _Ground, minutes: float, work: Path):
