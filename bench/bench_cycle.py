@@ -6,7 +6,9 @@ What it prints is the cost of the code alone (the ceiling of ``bench_hil``'s loc
 which adds two wake-ups and whatever else the machine runs per cycle); use it to see which part
 to work on. The FC flies the ``paper`` scenario with ``--truth`` (HIL_STATE_QUATERNION as the
 estimate) and no ground link, or with ``--estimator`` its default filter, or with ``--gcs`` a
-ground link's telemetry (which the two processes overlap with the plant's part).
+ground link's telemetry (which the two processes overlap with the plant's part). It also
+times a bare TCP round trip between two processes, blocking and busy-polling: the wake-up cost
+each lockstep cycle pays twice.
 
 Run: ``python bench/bench_cycle.py`` (``--small`` for a quick check).
 """
@@ -109,10 +111,68 @@ def _fly(plant, fc, cycles: int) -> dict:
             "flew": bool(armed and -plant.sim.x[2] > 0.5)}
 
 
+_ECHO = """
+import select, socket, sys
+c = socket.create_connection(("127.0.0.1", int(sys.argv[1])))
+c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+spin = sys.argv[2] == "spin"
+c.setblocking(not spin)
+while True:
+    while True:
+        try:
+            d = c.recv(4096)
+            break
+        except BlockingIOError:
+            pass
+    if not d:
+        break
+    c.send(b"y" * 80)
+"""
+
+
+def ping_pong(round_trips: int, spin: bool) -> float:
+    """Microseconds per round trip of 200 bytes out, 80 back, between this process and a child
+    on 127.0.0.1: both sides waiting in a blocking ``recv``/``select`` (``spin`` False) or
+    busy-polling (True). The floor under a lockstep cycle that ``bench_hil`` measures. Measure
+    on an otherwise idle machine: what it shows is the cost of waking an idle (virtual) CPU,
+    which a busy machine hides."""
+    import select
+    import subprocess
+
+    with socket.socket() as ls:
+        ls.bind(("127.0.0.1", 0))
+        ls.listen(1)
+        child = subprocess.Popen([sys.executable, "-c", _ECHO, str(ls.getsockname()[1]),
+                                  "spin" if spin else "block"], stdin=subprocess.DEVNULL)
+        try:
+            a, _ = ls.accept()
+            with a:
+                a.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                a.setblocking(False)
+                t0 = time.perf_counter()
+                for _ in range(round_trips):
+                    a.send(b"x" * 200)
+                    while True:
+                        if not spin:
+                            select.select([a], [], [], 1.0)
+                        try:
+                            a.recv(4096)
+                            break
+                        except BlockingIOError:
+                            pass
+                dt = time.perf_counter() - t0
+        finally:
+            child.wait(5)
+    return 1e6 * dt / round_trips
+
+
 def run(small: bool = False) -> dict:
     n = 500 if small else 5000
+    trips = 2000 if small else 20000
     return {"machine": machine(), "truth": cycle(n), "estimator": cycle(n, estimator=True),
-            "truth_gcs": cycle(n, gcs=True)}
+            "truth_gcs": cycle(n, gcs=True),
+            "tcp_round_trip_us": {"select": ping_pong(trips, spin=False),
+                                  "busy_poll": ping_pong(trips, spin=True)}}
 
 
 def report(r: dict) -> None:
@@ -126,6 +186,9 @@ def report(r: dict) -> None:
               "real time at 250 Hz, both sides in turn (target >= 20)")
         for name, us in sorted(c["parts_us"].items(), key=lambda kv: -kv[1]):
             print(f"      {name:20s} {us:7.1f} us")
+    rt = r["tcp_round_trip_us"]
+    print(f"  bare TCP round trip between two processes: {rt['select']:.1f} us waiting in "
+          f"select, {rt['busy_poll']:.1f} us busy-polling (two wake-ups a lockstep cycle)")
 
 
 def main() -> None:
