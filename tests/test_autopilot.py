@@ -313,21 +313,30 @@ def station():
     ap = Autopilot([f"udpout:127.0.0.1:{port}"])
     ap.set_origin(Home(47.0, 8.0, 400.0))
     est = Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
-    now = time.monotonic()
-    ap.health.imu(now, FIELDS_ALL)
-    ap.health.gps(now, 3)
+    feed_sensors(ap)
     ap.update_vehicle(0.0, est, True)
     yield ap, gcs
     ap.close()
     gcs.close()
 
 
+def feed_sensors(ap: Autopilot) -> None:
+    """Mark every sensor fresh now, as a simulator streaming HIL_SENSOR and HIL_GPS does."""
+    now = time.monotonic()
+    ap.health.imu(now, FIELDS_ALL)
+    ap.health.gps(now, 3)
+
+
 def exchange(ap: Autopilot, gcs: Link, msg, want: str, timeout: float = 2.0) -> list:
-    """Send ``msg`` from the GCS once the autopilot's address is known; return replies."""
+    """Send ``msg`` from the GCS once the autopilot's address is known; return replies.
+
+    The sensors are kept fresh throughout, so that the answers do not depend on how long a
+    loaded machine takes to get here (sensor health times out after 0.5 s of wall time)."""
     end = time.monotonic() + timeout
     sent = False
     got = []
     while time.monotonic() < end:
+        feed_sensors(ap)
         ap.step()
         for m in gcs.poll(0.01):
             got.append(m)
