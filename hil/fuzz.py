@@ -59,6 +59,11 @@ M = mavlink2
 HOME = (47.397742, 8.545594, 488.0)  # PX4's default home (deg, deg, m)
 GCS_SYSID = 255
 SIGNING_KEY = bytes(range(1, 33))  # the fuzzer's own key (not a secret)
+# The signing clock of the generator and of a signed receiver (10 us since 2015: 2026-01-01).
+# A fixed one, not the wall clock, so that the same seed gives the same bytes: the timestamps
+# and signatures are in every frame, and where a re-scan after a bad frame resynchronises
+# depends on them.
+SIGNING_EPOCH = (1_767_225_600 - 1_420_070_400) * 100_000
 
 SPECIAL_FLOATS = (math.nan, math.inf, -math.inf, 3.4e38, -3.4e38, 1e30, -1e30, 0.0, -0.0,
                   -1.0, 1e-45, 65535.0, -1e6)  # fmt: skip
@@ -107,7 +112,8 @@ class FrameGenerator:
     src : (int, int)
         System and component id of the well-behaved sender.
     signing_key : bytes, optional
-        Sign the valid frames (and add unsigned, badly signed and replayed ones).
+        Sign the valid frames (and add unsigned, badly signed and replayed ones), with
+        timestamps counting up from :data:`SIGNING_EPOCH`.
     """
 
     def __init__(self, rng: random.Random, valid, src: tuple[int, int],
@@ -134,7 +140,7 @@ class FrameGenerator:
         if key is not None:
             mav.signing.secret_key = key
             mav.signing.sign_outgoing = True
-            mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+            mav.signing.timestamp = SIGNING_EPOCH
         return mav
 
     def _pack(self, msg: Any, mav=None, mavlink1: bool = False) -> bytes:
@@ -805,6 +811,8 @@ def run_receiver(name: str, frames: int, *, seed: int = 1, socket_run: bool = Fa
     feeder = _SocketFeeder(cls) if socket_run else None
     rcv = cls(feeder.url if feeder else "udpin:127.0.0.1:0", workdir)
     gen = FrameGenerator(rng, cls.valid, cls.src, cls.signing_key)
+    if cls.signing_key is not None:
+        rcv.link.mav.signing.timestamp = SIGNING_EPOCH  # the generator's clock (see there)
     rcv.gen = gen
     if feeder:
         feeder.connect(rcv)

@@ -21,7 +21,9 @@ its start, so a truncated frame does not swallow the good frame behind it.
 MAVLink 2 signing (``signing_key``, 32 bytes): every frame sent is signed, and only frames with
 a valid signature and a fresh timestamp are used. The signature is checked before the replay
 timestamp of its stream is advanced (pymavlink advances it first, so a forged frame with a
-future timestamp would lock the real ground station out). :func:`read_signing_key` reads a key
+future timestamp would lock the real ground station out), and the timestamp is taken only when
+the frame is admitted, in stream order, so that the re-scan behind a bad frame does not make
+the good frames there replays of themselves. :func:`read_signing_key` reads a key
 file; the key is never logged.
 """
 
@@ -269,16 +271,25 @@ class Link:
         log.info("%s: MAVLink 2 signing on (key %s)", self.name, key_fingerprint(key))
 
     def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
-        """pymavlink's check with the signature verified before any timestamp is taken."""
-        sig = self.mav.signing
+        """The signature alone (pymavlink's parser calls this; it must not change any state).
+
+        The replay timestamp is taken in :meth:`_fresh_timestamp`, when the frame is admitted:
+        after a bad frame the parser re-scans the bytes behind it and parses the frames there
+        a second time, and a timestamp taken on the first parse would refuse them as replays.
+        """
         h = hashlib.sha256()
-        h.update(sig.secret_key)
+        h.update(self.mav.signing.secret_key)
         h.update(msgbuf[:-6])
-        if h.digest()[:6] != bytes(msgbuf[-6:]):
-            return False
+        return h.digest()[:6] == bytes(msgbuf[-6:])
+
+    def _fresh_timestamp(self, m: Any) -> bool:
+        """Take a validly signed frame's timestamp if it is newer than its stream's last one
+        (and, for a stream not heard before, less than a minute behind the link's clock)."""
+        sig = self.mav.signing
+        msgbuf = m._msgbuf
         tlow, thigh = self.mav.mav_sign_unpacker.unpack(msgbuf[-12:-6])
         timestamp = tlow + (thigh << 32)
-        stream = (msgbuf[-13], src_system, src_component)
+        stream = (msgbuf[-13], m.get_srcSystem(), m.get_srcComponent())
         last = sig.stream_timestamps.get(stream)
         if last is not None and timestamp <= last:
             return False  # replayed or reordered
@@ -759,10 +770,14 @@ class Link:
         if self.accept_sysid is not None and not self.accept_sysid(sysid):
             self._drop("wrong_sysid", f"{kind} from system {sysid}")
             return
-        if self.signing and not m.get_signed():
-            signed = bool(m._header.incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED)
-            why = "bad signature" if signed else "unsigned"
-            self._drop(why.replace(" ", "_"), f"{kind} from system {sysid}: {why}")
+        if self.signing and not (m.get_signed() and self._fresh_timestamp(m)):
+            if m.get_signed():
+                why = "bad signature"
+                detail = "replayed or stale timestamp"
+            else:
+                signed = bool(m._header.incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED)
+                why = detail = "bad signature" if signed else "unsigned"
+            self._drop(why.replace(" ", "_"), f"{kind} from system {sysid}: {detail}")
             if self.on_invalid is not None:
                 self.on_invalid(m, why)
             return

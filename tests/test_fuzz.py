@@ -46,12 +46,25 @@ def test_receiver_survives_the_fuzzer(name, tmp_path):
 def test_same_seed_same_frames():
     import random
 
-    def frames(seed):
-        g = fuzz.FrameGenerator(random.Random(seed), fuzz._valid_ground, (255, 190))
+    def frames(seed, key=None):
+        g = fuzz.FrameGenerator(random.Random(seed), fuzz._valid_ground, (255, 190), key)
         g.t_usec = 0
         return [g.next()[1] for _ in range(300)]
 
     assert frames(4) == frames(4) and frames(4) != frames(5)
+    # signed: the timestamps (and so the signatures) come from a fixed clock, not the wall's
+    signed = frames(4, fuzz.SIGNING_KEY)
+    assert signed == frames(4, fuzz.SIGNING_KEY) and signed != frames(4)
+
+
+def test_signed_receiver_accepts_the_same_frames_each_run(tmp_path):
+    """Same seed, same bytes, same verdicts: a count that moved between runs once hid a bug
+    (frames behind a bad one refused as their own replays)."""
+    runs = [fuzz.run_receiver("fc-ground-signed", 1500, seed=3, workdir=tmp_path)
+            for _ in range(2)]  # fmt: skip
+    assert runs[0].accepted == runs[1].accepted and runs[0].rejected == runs[1].rejected
+    valid = sum(runs[0].by_category.get(c, 0) for c in ("valid", "flood", "time_jump"))
+    assert runs[0].accepted >= 0.9 * valid, (runs[0].accepted, valid, runs[0].rejected)
 
 
 def test_the_harness_sees_a_receiver_that_takes_bad_commands(tmp_path, monkeypatch):

@@ -82,6 +82,25 @@ def test_replayed_frame_is_refused_and_a_forged_future_timestamp_locks_nobody_ou
     assert c["drop_bad_signature"] == 2
 
 
+def test_signed_frames_behind_a_truncated_one_are_taken_once():
+    """A bad frame makes the parser re-scan the bytes behind it. The frames it parsed there
+    before the re-scan are parsed again: their replay timestamps must not have been taken yet,
+    or every good signed frame that shares a read with a corrupt one would be lost."""
+    port = free_port(UDP)
+    with Link(f"udpin:127.0.0.1:{port}", signing_key=KEY) as link:
+        good = _sender(port, KEY)
+        hb = [MAV.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(good.mav) for _ in range(4)]
+        raw = socket.socket(socket.AF_INET, UDP)
+        raw.sendto(hb[0][:20] + hb[1] + hb[2] + hb[0][:9] + hb[3], ("127.0.0.1", port))
+        raw.sendto(hb[2], ("127.0.0.1", port))  # a replay is still refused
+        msgs = _poll(link)
+        c = link.counters()
+        good.close()
+        raw.close()
+    assert len(msgs) == 3, c
+    assert c["rx_frames"] == 3 and c["drop_malformed"] == 2 and c["drop_bad_signature"] == 1, c
+
+
 def test_read_signing_key_raw_or_hex_and_never_quotes_it(tmp_path):
     raw, hexed, bad = tmp_path / "raw.key", tmp_path / "hex.key", tmp_path / "bad.key"
     raw.write_bytes(KEY)
