@@ -363,15 +363,21 @@ def scenario_toml(doc: dict[str, Any], header: str = "") -> str:
 # ----------------------------------------------------------------------------------- the winds
 
 @njit(cache=True, error_model="numpy")
+def _dryden_row(c, cs, sn, x, y, i):
+    """Dryden output y[i] (NED) of flight i's filter state x[i], as DrydenWind._output."""
+    u = c[i, 0] * x[i, 0]
+    v = c[i, 1] * x[i, 1] + c[i, 2] * x[i, 2]
+    w = c[i, 3] * x[i, 3] + c[i, 4] * x[i, 4]
+    y[i, 0] = u * cs[i] - v * sn[i]
+    y[i, 1] = u * sn[i] + v * cs[i]
+    y[i, 2] = w
+
+
+@njit(cache=True, error_model="numpy")
 def _dryden_output(c, cs, sn, x, y):
-    """Dryden outputs y (N, 3) NED of filter states x (N, 5), as DrydenWind._output."""
+    """Dryden outputs y (N, 3) NED of filter states x (N, 5)."""
     for i in range(x.shape[0]):
-        u = c[i, 0] * x[i, 0]
-        v = c[i, 1] * x[i, 1] + c[i, 2] * x[i, 2]
-        w = c[i, 3] * x[i, 3] + c[i, 4] * x[i, 4]
-        y[i, 0] = u * cs[i] - v * sn[i]
-        y[i, 1] = u * sn[i] + v * cs[i]
-        y[i, 2] = w
+        _dryden_row(c, cs, sn, x, y, i)
 
 
 @njit(cache=True, error_model="numpy")
@@ -416,12 +422,7 @@ def _wind_kernel(k0, m, dt, dt_f, t_start, t_end, gust, base, ad, g, c, cs, sn, 
                             + g_[3, 4] * n4)
                 x1[i, 4] = (a_[4, 3] * x[i, 3] + a_[4, 4] * x[i, 4] + g_[4, 3] * n3
                             + g_[4, 4] * n4)
-                u = c[i, 0] * x1[i, 0]
-                v = c[i, 1] * x1[i, 1] + c[i, 2] * x1[i, 2]
-                w = c[i, 3] * x1[i, 3] + c[i, 4] * x1[i, 4]
-                y1[i, 0] = u * cs[i] - v * sn[i]
-                y1[i, 1] = u * sn[i] + v * cs[i]
-                y1[i, 2] = w
+                _dryden_row(c, cs, sn, x1, y1, i)
             noise_i[0] += 1
             kf[0] += 1
         f = min(max(s - k, 0.0), 1.0)

@@ -368,6 +368,7 @@ class FlightController:
     def handle_sim(self, msgs: list[Any], now: float) -> None:
         """Apply one batch from the simulator: GPS and truth first, then each sensor step."""
         sensors = []
+        truth = None
         for m in msgs:
             kind = m.get_type()
             if kind == "HIL_SENSOR":
@@ -375,9 +376,16 @@ class FlightController:
             elif kind == "HIL_GPS":
                 self._gps(m, now)
             elif kind == "HIL_STATE_QUATERNION":
-                self._truth(m)
+                if self.truth_mode:
+                    self._truth(m)
+                else:
+                    truth = m
         for m in sensors:
             self.control_step(m, now)
+        if truth is not None:
+            # after the answer went out (off the lockstep's critical path), and against the
+            # estimate of the same sample, not the one before it
+            self._estimate_error(truth)
         if sensors:
             if self._last_sensor_wall is not None:
                 self._sample_gap_s = now - self._last_sensor_wall
@@ -437,9 +445,6 @@ class FlightController:
         return far
 
     def _truth(self, m: Any) -> None:
-        if not self.truth_mode:
-            self._estimate_error(m)
-            return
         self.counts["truth"] += 1
         ap = self.autopilot
         if ap.origin is None:
