@@ -3,6 +3,12 @@ messages per second through each process.
 
 Run: ``python bench/bench_hil.py`` (``--small`` for a quick check). Targets (issue 4): lockstep
 at least 20x real time at 250 Hz; real-time step jitter p99 at most 1 ms.
+
+A ground client (tests/hil_helpers.GroundClient) arms and commands the take-off, then keeps the
+link alive and reads the telemetry without decoding it: in lockstep the flight controller
+streams in simulated time, and decoding 15 seconds of telemetry a second in Python (20-40 us a
+message) would take a large share of a 2-core machine from the two processes measured. One more
+lockstep run, with the client decoding everything, shows that cost.
 """
 
 from __future__ import annotations
@@ -22,7 +28,8 @@ from tests.hil_helpers import GroundClient, free_port, process  # noqa: E402
 
 
 def _run(tmp: Path, gains: Path, duration: float, realtime: bool,
-         rt_priority: int | None = None, estimator: bool = False) -> dict:
+         rt_priority: int | None = None, estimator: bool = False,
+         gcs_decodes: bool = False) -> dict:
     port = free_port()
     gport = free_port(kind=2)
     stats = tmp / f"stats_{'rt' if realtime else 'ls'}.json"
@@ -42,7 +49,10 @@ def _run(tmp: Path, gains: Path, duration: float, realtime: bool,
         client.arm_and_takeoff(3.0)
         t0 = time.time()
         while plant.poll() is None and time.time() - t0 < duration * 3 + 120:
-            client.pump(0.5)
+            if gcs_decodes:
+                client.pump(0.5)
+            else:  # the test client's Python decoding is not the simulator's cost
+                client.drain(0.5, until=lambda: plant.poll() is not None)
     st = json.loads(stats.read_text())
     wall = st["wall_time_s"]
     link = st["link"]
@@ -64,11 +74,14 @@ def run(small: bool = False) -> dict:
         gains = gains_file(tmp)
         lock = _run(tmp, gains, 10.0 if small else 60.0, realtime=False)
         lock_est = _run(tmp, gains, 10.0 if small else 60.0, realtime=False, estimator=True)
+        lock_decoding = _run(tmp, gains, 10.0 if small else 60.0, realtime=False,
+                             gcs_decodes=True)
         rt = _run(tmp, gains, 5.0 if small else 60.0, realtime=True)
         # as PX4 runs on Linux: SCHED_FIFO (needs root or CAP_SYS_NICE; else says so, figures
         # then equal the normal run's)
         rt_fifo = _run(tmp, gains, 5.0 if small else 60.0, realtime=True, rt_priority=RT_PRIORITY)
     return {"machine": machine(), "lockstep": lock, "lockstep_estimator": lock_est,
+            "lockstep_gcs_decoding": lock_decoding,
             "realtime": rt, "realtime_fifo": rt_fifo, "fifo_permitted": _fifo_permitted()}
 
 
@@ -92,6 +105,9 @@ def report(r: dict) -> None:
           f"{ls['wall_time_s']:.1f} s, take-off at real time before the first reply")
     print(f"  lockstep with hil-fc's estimator (no --truth): "
           f"x{r['lockstep_estimator']['lockstep_real_time_factor']:.2f} real time")
+    print(f"  lockstep with the ground client decoding every message in Python: "
+          f"x{r['lockstep_gcs_decoding']['lockstep_real_time_factor']:.2f} real time "
+          f"(a third busy process on {m['cores']} cores)")
     lat = ls["sensor_to_actuator_latency_us"]
     print(f"  sensor-to-actuator latency (lockstep, wall): p50 {lat['p50']:.0f} us, "
           f"p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us")

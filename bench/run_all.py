@@ -19,7 +19,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-BENCHES = ("bench_plant", "bench_synthesis", "bench_campaign", "bench_cycle", "bench_hil")
+BENCHES = ("bench_plant", "bench_estimator", "bench_synthesis", "bench_campaign", "bench_cycle",
+           "bench_hil")
 
 
 def _flatten(prefix: str, obj, rows: list) -> None:

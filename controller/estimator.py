@@ -1,8 +1,15 @@
 """State estimator of the flight controller: attitude, gyro bias, position and velocity.
 
-Pure Python on plain floats (no MAVLink, no scipy): `Estimator.update_imu` runs at 250 Hz
-inside a loop that must go many times faster than real time, so its hot path allocates only the
-small arrays of the `Estimate` it returns.
+No MAVLink, no scipy: `Estimator.update_imu` runs at 250 Hz inside a loop that must go many
+times faster than real time, so the per-sample work is numba-compiled (``njit``, no fastmath,
+so results are those of the same arithmetic in Python, bit for bit) over plain arrays: one
+float64 state vector (attitude, biases, the filters' states and covariances, residuals, timers,
+flags), the GNSS history as a 2-D array and the rejection counters as an int64 vector. A clean
+IMU sample is one kernel call on the reading's own arrays (a reading with a bad or oddly typed
+field goes through a Python slow path that names it, then the same kernel); `Estimator.healthy`
+is one call too, and `update_gps` checks the fix in Python and fuses it in a kernel. `warm_up`
+compiles the kernels (or loads them from numba's cache) once per process; `Estimator` and
+`make_estimator` call it.
 
 Attitude
     A Mahony complementary filter (explicit complementary filter on SO(3)) on the gyroscope,
@@ -76,12 +83,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from controller.law import Estimate
 from plant.geodesy import Home, geodetic_to_ned, magnetic_field_ned
 from plant.readings import GpsReading, ImuReading
 
-__all__ = ["EstimatorConfig", "Estimator", "REJECT_REASONS"]
+__all__ = ["EstimatorConfig", "Estimator", "REJECT_REASONS", "warm_up"]
 
 #: Reasons under which `Estimator.rejected` counts rejected readings (or parts of readings).
 REJECT_REASONS = (
@@ -319,11 +327,86 @@ def _finite(value: Any) -> float | None:
     return out if math.isfinite(out) else None
 
 
-def _dcm_to_quat(
-    r00: float, r01: float, r02: float,
-    r10: float, r11: float, r12: float,
-    r20: float, r21: float, r22: float,
-) -> tuple[float, float, float, float]:
+# ----------------------------------------------------------------------------- kernel layout
+# The estimator's state is one float64 vector (flags 0/1, "none yet" as NaN), the GNSS
+# history a 2-D array and the counters an int64 vector; the tuning a float64 vector. The
+# compiled functions below read and change them in place.
+
+# state vector
+_S_Q = 0  # attitude quaternion w, x, y, z (body to NED)
+_S_BIAS = 4  # gyro bias, body FRD (rad/s)
+_S_T = 7  # time of the last accepted IMU sample (s); NaN before the first
+_S_T_SEEN = 8  # latest finite IMU time stamp, accepted or not (s)
+_S_T_ALIGN = 9  # time of alignment (s)
+_S_T_GYRO, _S_T_MAG, _S_T_BARO = 10, 11, 12  # last sample each sensor was used (s)
+_S_T_GPS = 13  # last usable fix (passed the quality checks) (s)
+_S_T_GPS_STAMP = 14  # time stamp of that fix (s)
+_S_GPS_REJECT_SINCE = 15  # GNSS rejected by the gate since (s); NaN while accepted
+_S_BARO_REJECT_SINCE = 16  # the same for the barometer
+_S_TILT_RES, _S_HEAD_RES = 17, 18  # filtered accel and mag residuals (rad)
+_S_ALIGNED, _S_CONVERGED, _S_STATIC = 19, 20, 21  # flags
+_S_IMU_LP = 22  # 1 s means of gyro (rad/s) and accel (m/s^2), 6
+_S_DEV_G, _S_DEV_A = 28, 29  # their mean square deviations
+_S_X = 30  # per NED axis (3 each): position, velocity, accel bias
+_S_P = 39  # per NED axis (6 each): covariance P00, P01, P02, P11, P12, P22
+_S_HAVE_GPS, _S_HAVE_BARO = 57, 58  # flags
+_S_CORR = 59  # cumulative corrections to pn, pe, pd, vn, ve, vd since the start, 6
+_S_HIST_I = 65  # next row of the history ring
+_S_BARO_RATIO, _S_GPS_POS_RATIO, _S_GPS_VEL_RATIO = 66, 67, 68  # test ratios
+N_STATE = 69
+
+# tuning vector (derived from EstimatorConfig once)
+_C_G = 0
+_C_GAINS = 1  # kp_acc, ki_acc, kp_mag, ki_mag
+_C_GAINS_STATIC = 5  # the same while stationary
+_C_STATIC_G2, _C_STATIC_A2 = 9, 10
+_C_STARTUP_S, _C_STARTUP_GAIN = 11, 12
+_C_ACCEL_GATE = 13  # accel_gate * gravity (m/s^2)
+_C_MAG2_LO, _C_MAG2_HI = 14, 15  # accepted squared field strength (gauss^2)
+_C_GYRO_MAX, _C_ACCEL_MAX, _C_BIAS_MAX = 16, 17, 18
+_C_MAX_DT, _C_RES_TAU = 19, 20
+_C_ACCEL_NOISE, _C_BIAS_RW2 = 21, 22
+_C_CONVERGE_MIN_S = 23
+_C_TILT_OK, _C_HEAD_OK, _C_TILT_LOST, _C_HEAD_LOST = 24, 25, 26, 27
+_C_HOME_ALT, _C_BARO_VAR, _C_BARO_RESET_S, _C_GATE2 = 28, 29, 30, 31
+_C_DECLINATION = 32
+_C_GATE, _C_GPS_DELAY, _C_GPS_RESET_S = 33, 34, 35
+_C_IMU_TIMEOUT, _C_MAG_TIMEOUT, _C_BARO_TIMEOUT, _C_GPS_TIMEOUT = 36, 37, 38, 39
+_C_POS_CONVERGED = 40
+_C_TWO = 41  # 2.0 at run time: x ** 2 as libm's pow, as CPython computes it (not x * x)
+N_CONFIG = 42
+
+N_HIST_COLS = 7  # t, pn, pe, pd, vn, ve, vd (each less the corrections up to then)
+
+# counters: REJECT_REASONS, then the two reset counts
+_N_REASONS = len(REJECT_REASONS)
+_K_GPS_RESETS, _K_BARO_RESETS = _N_REASONS, _N_REASONS + 1
+N_COUNTERS = _N_REASONS + 2
+_R_IMU_TIME = REJECT_REASONS.index("imu_time")
+_R_GYRO_RANGE = REJECT_REASONS.index("gyro_range")
+_R_ACCEL_RANGE = REJECT_REASONS.index("accel_range")
+_R_MAG_MAGNITUDE = REJECT_REASONS.index("mag_magnitude")
+_R_BARO_INNOVATION = REJECT_REASONS.index("baro_innovation")
+_R_GPS_POS = REJECT_REASONS.index("gps_pos_innovation")
+_R_GPS_VEL = REJECT_REASONS.index("gps_vel_innovation")
+_REASON_INDEX = {name: i for i, name in enumerate(REJECT_REASONS)}
+
+# update_imu: the kernel's mode argument and its results
+_CHECK = 0  # check every field (fast path); an unusable one returns _SLOW, state untouched
+_CHECKED = 1  # fields checked by the caller (slow path) ...
+_NO_MAG, _NO_BARO = 2, 4  # ... and these sensors left out
+_ACCEPTED, _REJECTED, _SLOW = 0, 1, 2
+
+# the boolean checks of the health dict, in the order _checks returns them
+_CHECK_NAMES = ("aligned", "attitude_converged", "gyro_ok", "accel_ok", "mag_ok", "baro_ok",
+                "gps_fix", "gps_ok", "position_ok", "innovations_ok")
+
+_NAN = math.nan
+_empty = np.empty
+
+
+@njit(cache=True, error_model="numpy")
+def _dcm_to_quat(r00, r01, r02, r10, r11, r12, r20, r21, r22):
     """Unit quaternion (w, x, y, z) of a body-to-NED rotation matrix (Shepperd's method)."""
     tr = r00 + r11 + r22
     if tr > 0.0:
@@ -344,32 +427,343 @@ def _dcm_to_quat(
     return w / n, x / n, y / n, z / n
 
 
-def _kf_update(x: list[float], p: list[float], j: int, y: float, r: float,
-               gate: float) -> tuple[float, float, float]:
-    """Scalar update of one axis on state component `j` (0 position, 1 velocity).
+@njit(cache=True, error_model="numpy")
+def _align(st, cfg, t, ax, ay, az, mx, my, mz, use_mag):
+    """Attitude from one sample: accelerometer gives down, magnetometer (if `use_mag`)
+    gives north (TRIAD)."""
+    na = math.sqrt(ax * ax + ay * ay + az * az)
+    dx, dy, dz = -ax / na, -ay / na, -az / na  # NED down in body axes
+    ex = ey = ez = 0.0
+    decl = cfg[_C_DECLINATION]
+    if use_mag:
+        ex, ey, ez = dy * mz - dz * my, dz * mx - dx * mz, dx * my - dy * mx  # down x mag
+    ne = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if ne < 1e-6:  # no usable magnetometer: heading from body x (or y if x points down)
+        if abs(dx) < 0.9:
+            rx, ry, rz = 1.0, 0.0, 0.0
+        else:
+            rx, ry, rz = 0.0, 1.0, 0.0
+        ex, ey, ez = dy * rz - dz * ry, dz * rx - dx * rz, dx * ry - dy * rx
+        ne = math.sqrt(ex * ex + ey * ey + ez * ez)
+        decl = 0.0
+    ex, ey, ez = ex / ne, ey / ne, ez / ne  # magnetic east in body axes
+    nx, ny, nz = ey * dz - ez * dy, ez * dx - ex * dz, ex * dy - ey * dx  # east x down
+    cd, sd = math.cos(decl), math.sin(decl)
+    tnx, tny, tnz = cd * nx - sd * ex, cd * ny - sd * ey, cd * nz - sd * ez  # true north
+    tex, tey, tez = sd * nx + cd * ex, sd * ny + cd * ey, sd * nz + cd * ez  # true east
+    qw, qx, qy, qz = _dcm_to_quat(tnx, tny, tnz, tex, tey, tez, dx, dy, dz)
+    st[_S_Q] = qw
+    st[_S_Q + 1] = qx
+    st[_S_Q + 2] = qy
+    st[_S_Q + 3] = qz
+    st[_S_ALIGNED] = 1.0
+    st[_S_T_ALIGN] = t
+    lp = _S_IMU_LP
+    st[lp] = st[lp + 1] = st[lp + 2] = 0.0
+    st[lp + 3] = ax
+    st[lp + 4] = ay
+    st[lp + 5] = az
+    st[_S_DEV_G] = st[_S_DEV_A] = 0.0
 
-    Parameters
-    ----------
-    x, p : list of float
-        State ``[pos, vel, accel bias]`` and upper-triangle covariance
-        ``[P00, P01, P02, P11, P12, P22]``, changed in place if accepted.
-    j : int
-        Measured component, 0 or 1.
-    y : float
-        Innovation (m or m/s).
-    r : float
-        Measurement variance (m^2 or (m/s)^2).
-    gate : float
-        Innovation gate (standard deviations).
 
-    Returns
-    -------
-    test_ratio : float
-        ``y^2 / (gate^2 S)``; above 1 the measurement was rejected and nothing changed.
-    dpos, dvel : float
-        Correction applied to the position (m) and velocity (m/s).
+@njit(cache=True, error_model="numpy")
+def _init_baro(st, cfg, down, keep_velocity):
+    """Set the down position to a barometer sample (m) and its variance to the baro's.
+
+    The first sample also zeroes the vertical velocity; a reset after a persistent
+    barometer step (`keep_velocity`) keeps it.
     """
-    p00, p01, p02, p11, p12, p22 = p
+    x, p = _S_X + 6, _S_P + 12
+    st[x] = down
+    st[p] = cfg[_C_BARO_VAR]
+    st[p + 1] = 0.0
+    st[p + 2] = 0.0
+    if not keep_velocity:
+        st[x + 1] = 0.0
+        st[p + 3] = st[p + 3] if st[p + 3] < 1.0 else 1.0
+        st[p + 4] = 0.0
+    st[_S_HAVE_BARO] = 1.0
+    st[_S_BARO_REJECT_SINCE] = _NAN
+    st[_S_BARO_RATIO] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _imu_step(st, hist, cnt, cfg, t, g, a, m, baro, mode, out):
+    """`Estimator.update_imu` on the state: one IMU sample (time s, gyro rad/s, accel m/s^2,
+    mag gauss as vectors, pressure altitude m).
+
+    With ``mode`` `_CHECK`, a vector not of 3 components or a non-finite field returns
+    `_SLOW` with nothing changed (the caller then names the bad field); otherwise the fields
+    are taken as checked, without the sensors flagged `_NO_MAG` / `_NO_BARO`. Returns
+    `_REJECTED` (counted) or `_ACCEPTED`, with ``out`` = position, velocity NED, quaternion,
+    rates (13).
+    """
+    use_mag = (mode & _NO_MAG) == 0
+    use_baro = (mode & _NO_BARO) == 0
+    if mode == _CHECK:
+        if g.shape[0] != 3 or a.shape[0] != 3 or m.shape[0] != 3:
+            return _SLOW
+    gx, gy, gz = g[0], g[1], g[2]
+    ax, ay, az = a[0], a[1], a[2]
+    mx = my = mz = 0.0
+    if use_mag:
+        mx, my, mz = m[0], m[1], m[2]
+    if mode == _CHECK:
+        # one finiteness test over every field (NaN or Inf anywhere makes the sum non-finite)
+        s = t + gx + gy + gz + ax + ay + az + mx + my + mz + baro
+        if not s - s == 0.0:
+            return _SLOW
+    t_prev = st[_S_T]
+    have_prev = not math.isnan(t_prev)
+    if have_prev and not t > t_prev:
+        cnt[_R_IMU_TIME] += 1
+        return _REJECTED
+    if t > st[_S_T_SEEN]:
+        st[_S_T_SEEN] = t
+    gm, am = cfg[_C_GYRO_MAX], cfg[_C_ACCEL_MAX]
+    if not (-gm <= gx <= gm and -gm <= gy <= gm and -gm <= gz <= gm):
+        cnt[_R_GYRO_RANGE] += 1
+        return _REJECTED
+    if not (-am <= ax <= am and -am <= ay <= am and -am <= az <= am):
+        cnt[_R_ACCEL_RANGE] += 1
+        return _REJECTED
+    if use_mag:
+        m2 = mx * mx + my * my + mz * mz
+        if not cfg[_C_MAG2_LO] <= m2 <= cfg[_C_MAG2_HI]:
+            cnt[_R_MAG_MAGNITUDE] += 1
+            use_mag = False
+
+    st[_S_T] = t
+    st[_S_T_GYRO] = t
+    if use_mag:
+        st[_S_T_MAG] = t
+    g0 = cfg[_C_G]
+    na = math.sqrt(ax * ax + ay * ay + az * az)
+    dt = 0.0
+    if st[_S_ALIGNED] == 0.0:
+        if na > 0.5 * g0:  # else free fall or garbage: down is unknown, wait
+            _align(st, cfg, t, ax, ay, az, mx, my, mz, use_mag)
+    elif have_prev:
+        dt = t - t_prev
+        if dt > cfg[_C_MAX_DT]:
+            dt = cfg[_C_MAX_DT]
+
+    qw, qx, qy, qz = st[_S_Q], st[_S_Q + 1], st[_S_Q + 2], st[_S_Q + 3]
+    bx, by, bz = st[_S_BIAS], st[_S_BIAS + 1], st[_S_BIAS + 2]
+    wx, wy, wz = gx - bx, gy - by, gz - bz
+    # rotation matrix body -> NED
+    ww, xx, yy, zz = qw * qw, qx * qx, qy * qy, qz * qz
+    r00, r01, r02 = ww + xx - yy - zz, 2.0 * (qx * qy - qw * qz), 2.0 * (qx * qz + qw * qy)
+    r10, r11, r12 = 2.0 * (qx * qy + qw * qz), ww - xx + yy - zz, 2.0 * (qy * qz - qw * qx)
+    r20, r21, r22 = 2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), ww - xx - yy + zz
+
+    if dt > 0.0:
+        # stationarity: mean square deviation of gyro and accel from their 1 s means
+        beta = dt / (1.0 + dt)
+        lp = _S_IMU_LP
+        d0, d1, d2 = gx - st[lp], gy - st[lp + 1], gz - st[lp + 2]
+        d3, d4, d5 = ax - st[lp + 3], ay - st[lp + 4], az - st[lp + 5]
+        st[lp] += beta * d0
+        st[lp + 1] += beta * d1
+        st[lp + 2] += beta * d2
+        st[lp + 3] += beta * d3
+        st[lp + 4] += beta * d4
+        st[lp + 5] += beta * d5
+        st[_S_DEV_G] += beta * (d0 * d0 + d1 * d1 + d2 * d2 - st[_S_DEV_G])
+        st[_S_DEV_A] += beta * (d3 * d3 + d4 * d4 + d5 * d5 - st[_S_DEV_A])
+        static = st[_S_DEV_G] < cfg[_C_STATIC_G2] and st[_S_DEV_A] < cfg[_C_STATIC_A2]
+        st[_S_STATIC] = 1.0 if static else 0.0
+        gi = _C_GAINS_STATIC if static else _C_GAINS
+        kp_acc, ki_acc, kp_mag, ki_mag = cfg[gi], cfg[gi + 1], cfg[gi + 2], cfg[gi + 3]
+        startup = t - st[_S_T_ALIGN] < cfg[_C_STARTUP_S]
+        if startup:
+            kp_acc *= cfg[_C_STARTUP_GAIN]
+            kp_mag *= cfg[_C_STARTUP_GAIN]
+        alpha = dt / (cfg[_C_RES_TAU] + dt)
+        cx = cy = cz = 0.0  # correction rate (rad/s)
+        ix = iy = iz = 0.0  # bias integrand (rad/s^2)
+        gate = cfg[_C_ACCEL_GATE]
+        if -gate < na - g0 < gate:
+            # measured up direction x estimated up direction (-R^T e_down)
+            inv = 1.0 / na
+            ux, uy, uz = ax * inv, ay * inv, az * inv
+            ex = uz * r21 - uy * r22
+            ey = ux * r22 - uz * r20
+            ez = uy * r20 - ux * r21
+            cx, cy, cz = kp_acc * ex, kp_acc * ey, kp_acc * ez
+            e2 = ex * ex + ey * ey + ez * ez
+            if e2 < _BIAS_TILT2:  # a large error is no bias: leave it to kp
+                ix, iy, iz = ki_acc * ex, ki_acc * ey, ki_acc * ez
+            st[_S_TILT_RES] += alpha * (math.sqrt(e2) - st[_S_TILT_RES])
+        if use_mag:
+            hn = r00 * mx + r01 * my + r02 * mz
+            he = r10 * mx + r11 * my + r12 * mz
+            if hn * hn + he * he > 1e-6:
+                err = cfg[_C_DECLINATION] - math.atan2(he, hn)
+                if err > math.pi:
+                    err -= _TWO_PI
+                elif err < -math.pi:
+                    err += _TWO_PI
+                kk = kp_mag * err
+                cx += kk * r20
+                cy += kk * r21
+                cz += kk * r22
+                if -_BIAS_HEADING < err < _BIAS_HEADING:
+                    kk = ki_mag * err
+                    ix += kk * r20
+                    iy += kk * r21
+                    iz += kk * r22
+                st[_S_HEAD_RES] += alpha * ((err if err > 0.0 else -err) - st[_S_HEAD_RES])
+        if not startup:  # let the proportional terms settle before integrating a bias
+            bm = cfg[_C_BIAS_MAX]
+            bx -= ix * dt
+            by -= iy * dt
+            bz -= iz * dt
+            if not (-bm <= bx <= bm and -bm <= by <= bm and -bm <= bz <= bm):
+                bx = bm if bx > bm else (-bm if bx < -bm else bx)
+                by = bm if by > bm else (-bm if by < -bm else by)
+                bz = bm if bz > bm else (-bm if bz < -bm else bz)
+            st[_S_BIAS] = bx
+            st[_S_BIAS + 1] = by
+            st[_S_BIAS + 2] = bz
+        # integrate q <- q (x) exp((w + correction) dt / 2)
+        ox, oy, oz = wx + cx, wy + cy, wz + cz
+        ang2 = (ox * ox + oy * oy + oz * oz) * dt * dt
+        if ang2 > 1e-18:
+            ang = math.sqrt(ang2)
+            s = math.sin(0.5 * ang) * dt / ang
+            dw, dx, dy, dz = math.cos(0.5 * ang), ox * s, oy * s, oz * s
+            qw, qx, qy, qz = (
+                qw * dw - qx * dx - qy * dy - qz * dz,
+                qw * dx + qx * dw + qy * dz - qz * dy,
+                qw * dy - qx * dz + qy * dw + qz * dx,
+                qw * dz + qx * dy - qy * dx + qz * dw,
+            )
+            n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            if qw < 0.0:
+                n = -n
+            qw, qx, qy, qz = qw * n, qx * n, qy * n, qz * n
+            st[_S_Q] = qw
+            st[_S_Q + 1] = qx
+            st[_S_Q + 2] = qy
+            st[_S_Q + 3] = qz
+
+        # position / velocity: accelerometer rotated to NED plus gravity, per axis
+        qv = cfg[_C_ACCEL_NOISE] * dt
+        qv *= qv
+        qb = cfg[_C_BIAS_RW2] * dt
+        h, k, hq = dt, -0.5 * dt * dt, 0.5 * dt * qv
+        hhq = 0.5 * h * hq
+        for axis in range(3):
+            if axis == 0:
+                acc = r00 * ax + r01 * ay + r02 * az
+            elif axis == 1:
+                acc = r10 * ax + r11 * ay + r12 * az
+            else:
+                acc = r20 * ax + r21 * ay + r22 * az + g0
+            x, p = _S_X + 3 * axis, _S_P + 6 * axis
+            x0, x1, x2 = st[x], st[x + 1], st[x + 2]
+            acc -= x2
+            st[x] = x0 + (x1 + 0.5 * acc * h) * h
+            st[x + 1] = x1 + acc * h
+            p00, p01, p02 = st[p], st[p + 1], st[p + 2]
+            p11, p12, p22 = st[p + 3], st[p + 4], st[p + 5]
+            u1 = p01 + h * p11 + k * p12
+            u2 = p02 + h * p12 + k * p22
+            w1 = p11 - h * p12
+            w2 = p12 - h * p22
+            # F P F^T + qv G G^T, F = [[1, h, k], [0, 1, -h], [0, 0, 1]], G = (h/2, 1, 0)
+            st[p] = p00 + h * p01 + k * p02 + h * u1 + k * u2 + hhq
+            st[p + 1] = p01 - h * p02 + h * w1 + k * w2 + hq
+            st[p + 2] = u2
+            st[p + 3] = w1 - h * w2 + qv
+            st[p + 4] = w2
+            st[p + 5] = p22 + qb
+
+    if st[_S_ALIGNED] != 0.0:
+        if st[_S_CONVERGED] == 0.0:
+            if (t - st[_S_T_ALIGN] >= cfg[_C_CONVERGE_MIN_S]
+                    and st[_S_TILT_RES] < cfg[_C_TILT_OK]
+                    and st[_S_HEAD_RES] < cfg[_C_HEAD_OK]):
+                st[_S_CONVERGED] = 1.0
+        elif st[_S_TILT_RES] > cfg[_C_TILT_LOST] or st[_S_HEAD_RES] > cfg[_C_HEAD_LOST]:
+            st[_S_CONVERGED] = 0.0
+
+    xn, xe, xd, pd, corr = _S_X, _S_X + 3, _S_X + 6, _S_P + 12, _S_CORR
+    if use_baro:
+        st[_S_T_BARO] = t
+        down = cfg[_C_HOME_ALT] - baro
+        if st[_S_HAVE_BARO] != 0.0:
+            p00, p01, p02 = st[pd], st[pd + 1], st[pd + 2]
+            s = p00 + cfg[_C_BARO_VAR]
+            y = down - st[xd]
+            ratio = y * y / (s * cfg[_C_GATE2])  # squared test ratio
+            # filtered over ~0.1 s, one outlier counting at most 2
+            st[_S_BARO_RATIO] += 0.05 * ((ratio if ratio < 2.0 else 2.0) - st[_S_BARO_RATIO])
+            if ratio > 1.0:
+                cnt[_R_BARO_INNOVATION] += 1
+                since = st[_S_BARO_REJECT_SINCE]
+                if math.isnan(since):
+                    st[_S_BARO_REJECT_SINCE] = t
+                elif t - since >= cfg[_C_BARO_RESET_S]:  # a step that persists: accept it
+                    st[corr + 2] += down - st[xd]
+                    _init_baro(st, cfg, down, True)
+                    cnt[_K_BARO_RESETS] += 1
+            else:
+                st[_S_BARO_REJECT_SINCE] = _NAN
+                k0, k1, k2 = p00 / s, p01 / s, p02 / s
+                dp, dv = k0 * y, k1 * y
+                st[xd] += dp
+                st[xd + 1] += dv
+                st[xd + 2] += k2 * y
+                st[corr + 2] += dp
+                st[corr + 5] += dv
+                st[pd] = p00 - k0 * p00
+                st[pd + 1] = p01 - k0 * p01
+                st[pd + 2] = p02 - k0 * p02
+                st[pd + 3] -= k1 * p01
+                st[pd + 4] -= k1 * p02
+                st[pd + 5] -= k2 * p02
+        else:
+            _init_baro(st, cfg, down, False)
+
+    i = int(st[_S_HIST_I])
+    hist[i, 0] = t
+    hist[i, 1] = st[xn] - st[corr]
+    hist[i, 2] = st[xe] - st[corr + 1]
+    hist[i, 3] = st[xd] - st[corr + 2]
+    hist[i, 4] = st[xn + 1] - st[corr + 3]
+    hist[i, 5] = st[xe + 1] - st[corr + 4]
+    hist[i, 6] = st[xd + 1] - st[corr + 5]
+    i += 1
+    st[_S_HIST_I] = 0.0 if i == hist.shape[0] else i
+    out[0] = st[xn]
+    out[1] = st[xe]
+    out[2] = st[xd]
+    out[3] = st[xn + 1]
+    out[4] = st[xe + 1]
+    out[5] = st[xd + 1]
+    out[6] = qw
+    out[7] = qx
+    out[8] = qy
+    out[9] = qz
+    out[10] = wx
+    out[11] = wy
+    out[12] = wz
+    return _ACCEPTED
+
+
+@njit(cache=True, error_model="numpy")
+def _kf_update(st, axis, j, y, r, gate):
+    """Scalar update of one NED axis on its state component `j` (0 position, 1 velocity).
+
+    `y` is the innovation (m or m/s), `r` the measurement variance, `gate` the innovation gate
+    (standard deviations). Returns the test ratio ``y^2 / (gate^2 S)`` (above 1 the
+    measurement is rejected and nothing changed) and the corrections applied to the position
+    (m) and velocity (m/s).
+    """
+    x, p = _S_X + 3 * axis, _S_P + 6 * axis
+    p00, p01, p02, p11, p12, p22 = st[p], st[p + 1], st[p + 2], st[p + 3], st[p + 4], st[p + 5]
     if j == 0:
         c0, c1, c2 = p00, p01, p02
     else:
@@ -380,16 +774,214 @@ def _kf_update(x: list[float], p: list[float], j: int, y: float, r: float,
         return ratio, 0.0, 0.0
     k0, k1, k2 = c0 / s, c1 / s, c2 / s
     dp, dv = k0 * y, k1 * y
-    x[0] += dp
-    x[1] += dv
-    x[2] += k2 * y
-    p[0] = p00 - k0 * c0
-    p[1] = p01 - k0 * c1
-    p[2] = p02 - k0 * c2
-    p[3] = p11 - k1 * c1
-    p[4] = p12 - k1 * c2
-    p[5] = p22 - k2 * c2
+    st[x] += dp
+    st[x + 1] += dv
+    st[x + 2] += k2 * y
+    st[p] = p00 - k0 * c0
+    st[p + 1] = p01 - k0 * c1
+    st[p + 2] = p02 - k0 * c2
+    st[p + 3] = p11 - k1 * c1
+    st[p + 4] = p12 - k1 * c2
+    st[p + 5] = p22 - k2 * c2
     return ratio, dp, dv
+
+
+@njit(cache=True, error_model="numpy")
+def _delayed_state(st, hist, t_meas, out):
+    """Position and velocity NED at `t_meas` (s), corrected as the current state is, into
+    ``out`` (6); interpolated in the history, or its oldest sample. False before any IMU
+    sample."""
+    n = hist.shape[0]
+    corr = _S_CORR
+    i = int(st[_S_HIST_I]) - 1
+    if i < 0:
+        i += n
+    newer = -1
+    for _ in range(n):
+        h0 = hist[i, 0]
+        if math.isnan(h0):
+            break
+        if h0 <= t_meas:
+            if newer < 0 or h0 == t_meas:
+                for c in range(6):
+                    out[c] = hist[i, 1 + c] + st[corr + c]
+            else:
+                f = (t_meas - h0) / (hist[newer, 0] - h0)
+                for c in range(6):
+                    a = hist[i, 1 + c]
+                    out[c] = a + f * (hist[newer, 1 + c] - a) + st[corr + c]
+            return True
+        newer = i
+        i -= 1
+        if i < 0:
+            i += n
+    if newer < 0:
+        return False  # no IMU sample yet
+    for c in range(6):  # the oldest kept
+        out[c] = hist[newer, 1 + c] + st[corr + c]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _reset_horizontal(st, pn, pe, vn, ve, delayed, have_delayed, r_pos, r_vel):
+    """Set the horizontal position and velocity to a fix, carried forward over the delay."""
+    for i in range(2):
+        p_fix, v_fix = (pn, vn) if i == 0 else (pe, ve)
+        x, p = _S_X + 3 * i, _S_P + 6 * i
+        dp = dv = 0.0
+        if have_delayed:
+            dp, dv = st[x] - delayed[i], st[x + 1] - delayed[3 + i]
+        new_p, new_v = p_fix + dp, v_fix + dv
+        st[_S_CORR + i] += new_p - st[x]
+        st[_S_CORR + 3 + i] += new_v - st[x + 1]
+        st[x] = new_p
+        st[x + 1] = new_v
+        st[p] = r_pos
+        st[p + 1] = 0.0
+        st[p + 2] = 0.0
+        st[p + 3] = r_vel
+        st[p + 4] = 0.0
+    st[_S_GPS_POS_RATIO] = 0.0
+    st[_S_GPS_VEL_RATIO] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _gps_step(st, hist, cnt, cfg, t, pn, pe, vn, ve, vd, r_pos, r_vel):
+    """The fusion part of `Estimator.update_gps` for a checked fix of time stamp `t` (s):
+    horizontal position NED (m), velocity NED (m/s) and their variances. Returns whether
+    anything was fused (or the state reset to the fix)."""
+    st[_S_T_GPS_STAMP] = t
+    st[_S_T_GPS] = t
+    delayed = np.empty(6)
+    have_delayed = _delayed_state(st, hist, t - cfg[_C_GPS_DELAY], delayed)
+    if st[_S_HAVE_GPS] == 0.0 or not have_delayed:
+        _reset_horizontal(st, pn, pe, vn, ve, delayed, have_delayed, r_pos, r_vel)
+        st[_S_HAVE_GPS] = 1.0
+        return True
+    gate = cfg[_C_GATE]
+    gate2 = gate * gate
+    p0 = _S_P
+    # test ratios y^2 / (gate^2 S); position: both horizontal axes pass or neither is fused
+    y_n, y_e = pn - delayed[0], pe - delayed[1]
+    rn = y_n * y_n / (gate2 * (st[p0] + r_pos))
+    re = y_e * y_e / (gate2 * (st[p0 + 6] + r_pos))
+    pos_ratio = re if re > rn else rn
+    v0, v1, v2 = vn - delayed[3], ve - delayed[4], vd - delayed[5]
+    two = cfg[_C_TWO]
+    vel_ratio = v0 ** two / (gate2 * (st[p0 + 3] + r_vel))
+    r1 = v1 ** two / (gate2 * (st[p0 + 9] + r_vel))
+    if r1 > vel_ratio:
+        vel_ratio = r1
+    r2 = v2 ** two / (gate2 * (st[p0 + 15] + r_vel))
+    if r2 > vel_ratio:
+        vel_ratio = r2
+    st[_S_GPS_POS_RATIO] = pos_ratio
+    st[_S_GPS_VEL_RATIO] = vel_ratio
+    corr = _S_CORR
+    fused = False
+    if pos_ratio <= 1.0:
+        _, dp, dv = _kf_update(st, 0, 0, y_n, r_pos, gate)
+        st[corr] += dp
+        st[corr + 3] += dv
+        v0 = v0 - dv
+        _, dp, dv = _kf_update(st, 1, 0, y_e, r_pos, gate)
+        st[corr + 1] += dp
+        st[corr + 4] += dv
+        v1 = v1 - dv
+        fused = True
+    else:
+        cnt[_R_GPS_POS] += 1
+    if vel_ratio <= 1.0:
+        for i in range(3):
+            _, dp, dv = _kf_update(st, i, 1, v0 if i == 0 else (v1 if i == 1 else v2), r_vel,
+                                   math.inf)
+            st[corr + i] += dp
+            st[corr + 3 + i] += dv
+        fused = True
+    else:
+        cnt[_R_GPS_VEL] += 1
+    if fused and pos_ratio <= 1.0:
+        st[_S_GPS_REJECT_SINCE] = _NAN
+    else:
+        since = st[_S_GPS_REJECT_SINCE]
+        if math.isnan(since):
+            st[_S_GPS_REJECT_SINCE] = t
+        elif t - since >= cfg[_C_GPS_RESET_S]:
+            _reset_horizontal(st, pn, pe, vn, ve, delayed, True, r_pos, r_vel)
+            cnt[_K_GPS_RESETS] += 1
+            st[_S_GPS_REJECT_SINCE] = _NAN
+            return True
+    return fused
+
+
+@njit(cache=True, error_model="numpy")
+def _checks(st, cfg, now):
+    """The boolean checks of `Estimator.health` (in the order of `_CHECK_NAMES`) at time `now`
+    (s; NaN: the latest IMU time stamp seen, a non-finite one then counting as -inf)."""
+    if math.isnan(now):
+        now = st[_S_T_SEEN]
+        if not math.isfinite(now):
+            now = -math.inf
+    pn, pe = st[_S_P], st[_S_P + 6]
+    pos_std = math.sqrt(pe if pe > pn else pn)
+    have_gps = st[_S_HAVE_GPS] != 0.0
+    imu_ok = now - st[_S_T_GYRO] <= cfg[_C_IMU_TIMEOUT]  # gyro and accel accepted together
+    return (
+        st[_S_ALIGNED] != 0.0,
+        st[_S_CONVERGED] != 0.0,
+        imu_ok,
+        imu_ok,
+        now - st[_S_T_MAG] <= cfg[_C_MAG_TIMEOUT],
+        now - st[_S_T_BARO] <= cfg[_C_BARO_TIMEOUT],
+        have_gps,
+        have_gps and now - st[_S_T_GPS] <= cfg[_C_GPS_TIMEOUT],
+        have_gps and pos_std <= cfg[_C_POS_CONVERGED],
+        (st[_S_BARO_RATIO] < 1.0
+         and st[_S_GPS_POS_RATIO] <= 1.0
+         and st[_S_GPS_VEL_RATIO] <= 1.0
+         and math.isnan(st[_S_GPS_REJECT_SINCE])
+         and math.isnan(st[_S_BARO_REJECT_SINCE])),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _healthy(st, cfg):
+    """Every check passes at the latest IMU time stamp."""
+    for ok in _checks(st, cfg, _NAN):
+        if not ok:
+            return False
+    return True
+
+
+def warm_up() -> None:
+    """Compile the estimator's kernels, or load them from numba's cache, on throwaway state.
+
+    Once per process (later calls return at once); `Estimator` calls it when first built,
+    `make_estimator` (hil-fc) at start-up, so that no compile or cache load falls into a
+    250 Hz loop. Afterwards the kernels take no new argument types: a reading whose vectors
+    are not float64 arrays goes through `Estimator.update_imu`'s slow path instead.
+    """
+    global _warm
+    if _warm:
+        return
+    st = np.zeros(N_STATE)
+    st[_S_T] = _NAN
+    cfg = np.ones(N_CONFIG)
+    hist = np.full((4, N_HIST_COLS), _NAN)
+    cnt = np.zeros(N_COUNTERS, dtype=np.int64)
+    v = np.zeros(3)
+    v[2] = -1.0
+    out = np.empty(13)
+    _imu_step(st, hist, cnt, cfg, 0.0, v, v, v, 0.0, _CHECK, out)
+    _gps_step(st, hist, cnt, cfg, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
+    _checks(st, cfg, 0.0)
+    _healthy(st, cfg)
+    for kernel in (_imu_step, _gps_step, _checks, _healthy):
+        kernel.disable_compile()
+    _warm = True
+
+
+_warm = False
 
 
 class Estimator:
@@ -429,85 +1021,87 @@ class Estimator:
         """Expected Earth field at home, NED (gauss)."""
         self.declination_rad: float = math.atan2(float(mag[1]), float(mag[0]))
         """Magnetic declination at home (rad, east positive)."""
-        self._mag_norm = float(np.linalg.norm(mag))
+        mag_norm = float(np.linalg.norm(mag))
         # history for IMU rates up to 1 kHz; a lookup walks back only as far as the delay
         self._n_hist = max(4, int(math.ceil(config.history_s * 1000.0)) + 2)
         c = config
-        # constants of the hot path, read as plain attributes
-        self._g = c.gravity
-        self._gains = (c.kp_acc, c.ki_acc, c.kp_mag, c.ki_mag)
-        self._gains_static = (c.kp_acc_static, c.ki_acc_static, c.kp_mag_static, c.ki_mag_static)
-        self._static_g2 = c.static_gyro_dev ** 2
-        self._static_a2 = c.static_accel_dev ** 2
-        self._startup_s, self._startup_gain = c.startup_s, c.startup_gain
-        self._accel_gate = c.accel_gate * c.gravity
-        self._mag2_lo = (max(0.0, 1.0 - c.mag_gate) * self._mag_norm) ** 2
-        self._mag2_hi = ((1.0 + c.mag_gate) * self._mag_norm) ** 2
-        self._gyro_max, self._accel_max = c.gyro_max, c.accel_max
-        self._bias_max, self._max_dt, self._res_tau = c.bias_max, c.max_dt, c.residual_tau_s
-        self._accel_noise, self._bias_rw2 = c.accel_noise, c.accel_bias_rw ** 2
-        self._converge_min_s = c.converge_min_s
-        self._tilt_ok = math.sin(math.radians(c.tilt_converged_deg))
-        self._head_ok = math.radians(c.heading_converged_deg)
-        self._tilt_lost = math.sin(math.radians(max(10.0, 4.0 * c.tilt_converged_deg)))
-        self._head_lost = math.radians(max(20.0, 4.0 * c.heading_converged_deg))
-        self._home_alt = home.alt_m
-        self._baro_var = c.baro_std ** 2
-        self._baro_reset_s = c.baro_reset_s
-        self._gate2 = c.innovation_gate ** 2
+        cfg = np.zeros(N_CONFIG)
+        cfg[_C_G] = c.gravity
+        cfg[_C_GAINS:_C_GAINS + 4] = (c.kp_acc, c.ki_acc, c.kp_mag, c.ki_mag)
+        cfg[_C_GAINS_STATIC:_C_GAINS_STATIC + 4] = (c.kp_acc_static, c.ki_acc_static,
+                                                    c.kp_mag_static, c.ki_mag_static)
+        cfg[_C_STATIC_G2] = c.static_gyro_dev ** 2
+        cfg[_C_STATIC_A2] = c.static_accel_dev ** 2
+        cfg[_C_STARTUP_S], cfg[_C_STARTUP_GAIN] = c.startup_s, c.startup_gain
+        cfg[_C_ACCEL_GATE] = c.accel_gate * c.gravity
+        cfg[_C_MAG2_LO] = (max(0.0, 1.0 - c.mag_gate) * mag_norm) ** 2
+        cfg[_C_MAG2_HI] = ((1.0 + c.mag_gate) * mag_norm) ** 2
+        cfg[_C_GYRO_MAX], cfg[_C_ACCEL_MAX] = c.gyro_max, c.accel_max
+        cfg[_C_BIAS_MAX], cfg[_C_MAX_DT], cfg[_C_RES_TAU] = c.bias_max, c.max_dt, c.residual_tau_s
+        cfg[_C_ACCEL_NOISE], cfg[_C_BIAS_RW2] = c.accel_noise, c.accel_bias_rw ** 2
+        cfg[_C_CONVERGE_MIN_S] = c.converge_min_s
+        cfg[_C_TILT_OK] = math.sin(math.radians(c.tilt_converged_deg))
+        cfg[_C_HEAD_OK] = math.radians(c.heading_converged_deg)
+        cfg[_C_TILT_LOST] = math.sin(math.radians(max(10.0, 4.0 * c.tilt_converged_deg)))
+        cfg[_C_HEAD_LOST] = math.radians(max(20.0, 4.0 * c.heading_converged_deg))
+        cfg[_C_HOME_ALT] = home.alt_m
+        cfg[_C_BARO_VAR] = c.baro_std ** 2
+        cfg[_C_BARO_RESET_S] = c.baro_reset_s
+        cfg[_C_GATE2] = c.innovation_gate ** 2
+        cfg[_C_DECLINATION] = self.declination_rad
+        cfg[_C_GATE], cfg[_C_GPS_DELAY] = c.innovation_gate, c.gps_delay_s
+        cfg[_C_GPS_RESET_S] = c.gps_reset_s
+        cfg[_C_IMU_TIMEOUT], cfg[_C_MAG_TIMEOUT] = c.imu_timeout_s, c.mag_timeout_s
+        cfg[_C_BARO_TIMEOUT], cfg[_C_GPS_TIMEOUT] = c.baro_timeout_s, c.gps_timeout_s
+        cfg[_C_POS_CONVERGED] = c.pos_converged_m
+        cfg[_C_TWO] = 2.0
+        self._cfg = cfg
+        self._st = np.zeros(N_STATE)
+        self._hist = np.zeros((self._n_hist, N_HIST_COLS))
+        self._cnt = np.zeros(N_COUNTERS, dtype=np.int64)
+        warm_up()
         self.reset()
 
     # ------------------------------------------------------------------ state handling
     def reset(self) -> None:
         """Forget everything: attitude, biases, position, history, health and counters."""
-        c = self.config
-        self._aligned = False
-        self._q = [1.0, 0.0, 0.0, 0.0]
-        self._bias = [0.0, 0.0, 0.0]
-        self._t: float | None = None  # time of the last accepted IMU sample (s)
-        self._t_seen = -math.inf  # latest finite IMU time stamp, accepted or not (s)
-        self._t_align = math.nan
-        self._t_gyro = self._t_mag = self._t_baro = -math.inf
-        self._t_gps = -math.inf  # last usable fix (passed the quality checks)
-        self._t_gps_last_stamp = -math.inf
-        self._gps_reject_since: float | None = None
-        self._baro_reject_since: float | None = None
-        self._tilt_res = 1.0  # filtered accel residual (rad), starts unconverged
-        self._head_res = 1.0  # filtered mag residual (rad)
-        self._converged = False
-        self._static = False
-        self._imu_lp = [0.0] * 6  # 1 s means of gyro (rad/s) and accel (m/s^2)
-        self._dev_g = self._dev_a = 0.0  # their mean square deviations
+        st = self._st
+        st[:] = 0.0
+        st[_S_Q] = 1.0
+        st[_S_T] = _NAN  # no IMU sample yet
+        st[_S_T_SEEN] = -math.inf
+        st[_S_T_ALIGN] = _NAN
+        st[_S_T_GYRO] = st[_S_T_MAG] = st[_S_T_BARO] = -math.inf
+        st[_S_T_GPS] = st[_S_T_GPS_STAMP] = -math.inf
+        st[_S_GPS_REJECT_SINCE] = st[_S_BARO_REJECT_SINCE] = _NAN
+        st[_S_TILT_RES] = st[_S_HEAD_RES] = 1.0  # rad: starts unconverged
         var_big = 1.0e4  # m^2, (m/s)^2 before the first measurement
-        vb = c.accel_bias_init ** 2
-        # per NED axis: state [pos, vel, accel bias], covariance upper triangle
-        self._xn, self._xe, self._xd = ([0.0, 0.0, 0.0] for _ in range(3))
-        self._pn, self._pe, self._pd = ([var_big, 0.0, 0.0, var_big, 0.0, vb] for _ in range(3))
-        self._x = [self._xn, self._xe, self._xd]
-        self._p = [self._pn, self._pe, self._pd]
-        self._have_gps = False
-        self._have_baro = False
-        self._corr = [0.0] * 6  # cumulative corrections to pn, pe, pd, vn, ve, vd
-        self._hist: list[tuple[float, ...] | None] = [None] * self._n_hist
-        self._hist_i = 0
-        self._baro_ratio = 0.0
-        self._gps_pos_ratio = 0.0
-        self._gps_vel_ratio = 0.0
-        self.gps_resets = 0
-        """Horizontal resets to GNSS after persistent rejection (count)."""
-        self.baro_resets = 0
-        """Down-position resets to the barometer after persistent rejection (count)."""
-        self._rejected = dict.fromkeys(REJECT_REASONS, 0)
+        vb = self.config.accel_bias_init ** 2
+        for axis in range(3):
+            p = _S_P + 6 * axis
+            st[p:p + 6] = (var_big, 0.0, 0.0, var_big, 0.0, vb)
+        self._hist[:] = _NAN  # t NaN: no sample in that row
+        self._cnt[:] = 0
         self._estimate = Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
                                   np.zeros(3))
 
     def _reject(self, reason: str) -> None:
-        self._rejected[reason] += 1
+        self._cnt[_REASON_INDEX[reason]] += 1
 
     @property
     def rejected(self) -> dict[str, int]:
         """Rejected readings (or sensor parts of readings) by reason (see `REJECT_REASONS`)."""
-        return dict(self._rejected)
+        return dict(zip(REJECT_REASONS, self._cnt.tolist(), strict=False))  # resets left out
+
+    @property
+    def gps_resets(self) -> int:
+        """Horizontal resets to GNSS after persistent rejection (count)."""
+        return int(self._cnt[_K_GPS_RESETS])
+
+    @property
+    def baro_resets(self) -> int:
+        """Down-position resets to the barometer after persistent rejection (count)."""
+        return int(self._cnt[_K_BARO_RESETS])
 
     @property
     def estimate(self) -> Estimate:
@@ -517,79 +1111,53 @@ class Estimator:
     @property
     def gyro_bias(self) -> np.ndarray:
         """Estimated gyroscope bias, body FRD (rad/s)."""
-        return np.array(self._bias)
+        return self._st[_S_BIAS:_S_BIAS + 3].copy()
 
     @property
     def accel_bias_ned(self) -> np.ndarray:
         """Estimated accelerometer bias resolved in NED (m/s^2)."""
-        return np.array([x[2] for x in self._x])
+        return self._st[_S_X + 2:_S_X + 9:3].copy()
 
     @property
     def position_std(self) -> np.ndarray:
         """Standard deviation of the position estimate, NED (m)."""
-        return np.sqrt([p[0] for p in self._p])
+        return np.sqrt(self._st[_S_P:_S_P + 18:6])
 
     @property
     def velocity_std(self) -> np.ndarray:
         """Standard deviation of the velocity estimate, NED (m/s)."""
-        return np.sqrt([p[3] for p in self._p])
+        return np.sqrt(self._st[_S_P + 3:_S_P + 18:6])
 
     # ------------------------------------------------------------------ IMU (hot path)
-    def _align(self, ax: float, ay: float, az: float,
-               mag: tuple[float, float, float] | None) -> None:
-        """Attitude from one sample: accelerometer gives down, magnetometer gives north."""
-        na = math.sqrt(ax * ax + ay * ay + az * az)
-        dx, dy, dz = -ax / na, -ay / na, -az / na  # NED down in body axes
-        ex = ey = ez = 0.0
-        decl = self.declination_rad
-        if mag is not None:
-            mx, my, mz = mag
-            ex, ey, ez = dy * mz - dz * my, dz * mx - dx * mz, dx * my - dy * mx  # down x mag
-        ne = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if ne < 1e-6:  # no usable magnetometer: heading from body x (or y if x points down)
-            rx, ry, rz = (1.0, 0.0, 0.0) if abs(dx) < 0.9 else (0.0, 1.0, 0.0)
-            ex, ey, ez = dy * rz - dz * ry, dz * rx - dx * rz, dx * ry - dy * rx
-            ne = math.sqrt(ex * ex + ey * ey + ez * ez)
-            decl = 0.0
-        ex, ey, ez = ex / ne, ey / ne, ez / ne  # magnetic east in body axes
-        nx, ny, nz = ey * dz - ez * dy, ez * dx - ex * dz, ex * dy - ey * dx  # east x down
-        cd, sd = math.cos(decl), math.sin(decl)
-        tnx, tny, tnz = cd * nx - sd * ex, cd * ny - sd * ey, cd * nz - sd * ez  # true north
-        tex, tey, tez = sd * nx + cd * ex, sd * ny + cd * ey, sd * nz + cd * ez  # true east
-        self._q = list(_dcm_to_quat(tnx, tny, tnz, tex, tey, tez, dx, dy, dz))
-        self._aligned = True
-        self._t_align = self._t if self._t is not None else 0.0
-        self._imu_lp = [0.0, 0.0, 0.0, ax, ay, az]
-        self._dev_g = self._dev_a = 0.0
-
-    def _parse_imu(
-        self, reading: ImuReading
-    ) -> tuple[float, float, float, float, float, float, float,
-               tuple[float, float, float] | None, float | None] | None:
-        """Slow path of `update_imu` for a reading with a bad field: find and count it.
-
-        Returns None when the whole sample is rejected, else the usable fields with the
-        magnetometer and/or barometer replaced by None when they are bad.
-        """
+    def _update_imu_slow(self, reading: Any, out: np.ndarray) -> tuple[int, float]:
+        """Slow path of `update_imu` for a reading with a bad (or oddly typed) field: find
+        and count it, then run the kernel on the usable fields. Returns the kernel's result
+        and the time stamp."""
         t = _finite(getattr(reading, "time_s", None))
         if t is None:
             self._reject("imu_time")
-            return None
+            return _REJECTED, math.nan
         gyro = _xyz(getattr(reading, "gyro", None))
         if gyro is None:
             self._reject("gyro_nonfinite")
-            return None
+            return _REJECTED, t
         accel = _xyz(getattr(reading, "accel", None))
         if accel is None:
             self._reject("accel_nonfinite")
-            return None
+            return _REJECTED, t
+        mode = _CHECKED
         mag = _xyz(getattr(reading, "mag", None))
         if mag is None:
             self._reject("mag_nonfinite")
+            mode |= _NO_MAG
+            mag = (0.0, 0.0, 0.0)
         baro = _finite(getattr(reading, "pressure_alt", None))
         if baro is None:
             self._reject("baro_nonfinite")
-        return (t, *gyro, *accel, mag, baro)
+            mode |= _NO_BARO
+            baro = 0.0
+        return _imu_step(self._st, self._hist, self._cnt, self._cfg, t, np.array(gyro),
+                         np.array(accel), np.array(mag), baro, mode, out), t
 
     def update_imu(self, reading: ImuReading) -> Estimate:
         """Fuse one IMU sample (gyro, accelerometer, magnetometer, barometer).
@@ -607,282 +1175,25 @@ class Estimator:
             (w, x, y, z) body to NED and body rates ``gyro - bias`` (rad/s). When the sample is
             rejected, the previous estimate, unchanged.
         """
-        # Hot path, 250 Hz: plain floats and locals; no min/max/abs calls.
-        # One finiteness test over every field (NaN or Inf anywhere makes the sum non-finite);
-        # only a failing reading goes through the slow path that names the bad field.
-        use_mag = use_baro = True
+        # Hot path, 250 Hz: one kernel call on the reading's own arrays, which checks them
+        # too; only a reading with a bad or oddly typed field goes through the slow path
+        # that names the bad field.
+        out = _empty(13)
         try:
             t = reading.time_s
-            gx, gy, gz = reading.gyro.tolist()
-            ax, ay, az = reading.accel.tolist()
-            mx, my, mz = reading.mag.tolist()
-            baro = reading.pressure_alt
-            s = t + gx + gy + gz + ax + ay + az + mx + my + mz + baro
-            clean = s - s == 0.0
-        except (AttributeError, TypeError, ValueError):
-            clean = False
-        if not clean:
-            parsed = self._parse_imu(reading)
-            if parsed is None:
-                return self._estimate
-            t, gx, gy, gz, ax, ay, az, mag, baro = parsed
-            if mag is None:
-                use_mag = False
-            else:
-                mx, my, mz = mag
-            use_baro = baro is not None
-        t_prev = self._t
-        if t_prev is not None and not t > t_prev:
-            self._reject("imu_time")
+            status = _imu_step(self._st, self._hist, self._cnt, self._cfg, t, reading.gyro,
+                               reading.accel, reading.mag, reading.pressure_alt, _CHECK, out)
+        except (AttributeError, TypeError, ValueError, OverflowError):
+            status = _SLOW
+        if status == _SLOW:
+            status, t = self._update_imu_slow(reading, out)
+        if status != _ACCEPTED:
             return self._estimate
-        if t > self._t_seen:
-            self._t_seen = t
-        gm, am = self._gyro_max, self._accel_max
-        if not (-gm <= gx <= gm and -gm <= gy <= gm and -gm <= gz <= gm):
-            self._reject("gyro_range")
-            return self._estimate
-        if not (-am <= ax <= am and -am <= ay <= am and -am <= az <= am):
-            self._reject("accel_range")
-            return self._estimate
-        if use_mag:
-            m2 = mx * mx + my * my + mz * mz
-            if not self._mag2_lo <= m2 <= self._mag2_hi:
-                self._reject("mag_magnitude")
-                use_mag = False
-
-        self._t = t
-        self._t_gyro = t
-        if use_mag:
-            self._t_mag = t
-        g = self._g
-        na = math.sqrt(ax * ax + ay * ay + az * az)
-        dt = 0.0
-        if not self._aligned:
-            if na > 0.5 * g:  # else free fall or garbage: down is unknown, wait
-                self._align(ax, ay, az, (mx, my, mz) if use_mag else None)
-        elif t_prev is not None:
-            dt = t - t_prev
-            if dt > self._max_dt:
-                dt = self._max_dt
-
-        qw, qx, qy, qz = self._q
-        bx, by, bz = self._bias
-        wx, wy, wz = gx - bx, gy - by, gz - bz
-        # rotation matrix body -> NED
-        ww, xx, yy, zz = qw * qw, qx * qx, qy * qy, qz * qz
-        r00, r01, r02 = ww + xx - yy - zz, 2.0 * (qx * qy - qw * qz), 2.0 * (qx * qz + qw * qy)
-        r10, r11, r12 = 2.0 * (qx * qy + qw * qz), ww - xx + yy - zz, 2.0 * (qy * qz - qw * qx)
-        r20, r21, r22 = 2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), ww - xx - yy + zz
-
-        if dt > 0.0:
-            # stationarity: mean square deviation of gyro and accel from their 1 s means
-            beta = dt / (1.0 + dt)
-            l0, l1, l2, l3, l4, l5 = self._imu_lp
-            d0, d1, d2 = gx - l0, gy - l1, gz - l2
-            d3, d4, d5 = ax - l3, ay - l4, az - l5
-            self._imu_lp = [l0 + beta * d0, l1 + beta * d1, l2 + beta * d2,
-                            l3 + beta * d3, l4 + beta * d4, l5 + beta * d5]
-            self._dev_g += beta * (d0 * d0 + d1 * d1 + d2 * d2 - self._dev_g)
-            self._dev_a += beta * (d3 * d3 + d4 * d4 + d5 * d5 - self._dev_a)
-            static = self._dev_g < self._static_g2 and self._dev_a < self._static_a2
-            self._static = static
-            kp_acc, ki_acc, kp_mag, ki_mag = self._gains_static if static else self._gains
-            startup = t - self._t_align < self._startup_s
-            if startup:
-                kp_acc *= self._startup_gain
-                kp_mag *= self._startup_gain
-            alpha = dt / (self._res_tau + dt)
-            cx = cy = cz = 0.0  # correction rate (rad/s)
-            ix = iy = iz = 0.0  # bias integrand (rad/s^2)
-            gate = self._accel_gate
-            if -gate < na - g < gate:
-                # measured up direction x estimated up direction (-R^T e_down)
-                inv = 1.0 / na
-                ux, uy, uz = ax * inv, ay * inv, az * inv
-                ex = uz * r21 - uy * r22
-                ey = ux * r22 - uz * r20
-                ez = uy * r20 - ux * r21
-                cx, cy, cz = kp_acc * ex, kp_acc * ey, kp_acc * ez
-                e2 = ex * ex + ey * ey + ez * ez
-                if e2 < _BIAS_TILT2:  # a large error is no bias: leave it to kp
-                    ix, iy, iz = ki_acc * ex, ki_acc * ey, ki_acc * ez
-                self._tilt_res += alpha * (math.sqrt(e2) - self._tilt_res)
-            if use_mag:
-                hn = r00 * mx + r01 * my + r02 * mz
-                he = r10 * mx + r11 * my + r12 * mz
-                if hn * hn + he * he > 1e-6:
-                    err = self.declination_rad - math.atan2(he, hn)
-                    if err > math.pi:
-                        err -= _TWO_PI
-                    elif err < -math.pi:
-                        err += _TWO_PI
-                    k = kp_mag * err
-                    cx += k * r20
-                    cy += k * r21
-                    cz += k * r22
-                    if -_BIAS_HEADING < err < _BIAS_HEADING:
-                        k = ki_mag * err
-                        ix += k * r20
-                        iy += k * r21
-                        iz += k * r22
-                    self._head_res += alpha * ((err if err > 0.0 else -err) - self._head_res)
-            if not startup:  # let the proportional terms settle before integrating a bias
-                bm = self._bias_max
-                bx -= ix * dt
-                by -= iy * dt
-                bz -= iz * dt
-                if not (-bm <= bx <= bm and -bm <= by <= bm and -bm <= bz <= bm):
-                    bx = bm if bx > bm else (-bm if bx < -bm else bx)
-                    by = bm if by > bm else (-bm if by < -bm else by)
-                    bz = bm if bz > bm else (-bm if bz < -bm else bz)
-                self._bias = [bx, by, bz]
-            # integrate q <- q (x) exp((w + correction) dt / 2)
-            ox, oy, oz = wx + cx, wy + cy, wz + cz
-            ang2 = (ox * ox + oy * oy + oz * oz) * dt * dt
-            if ang2 > 1e-18:
-                ang = math.sqrt(ang2)
-                s = math.sin(0.5 * ang) * dt / ang
-                dw, dx, dy, dz = math.cos(0.5 * ang), ox * s, oy * s, oz * s
-                qw, qx, qy, qz = (
-                    qw * dw - qx * dx - qy * dy - qz * dz,
-                    qw * dx + qx * dw + qy * dz - qz * dy,
-                    qw * dy - qx * dz + qy * dw + qz * dx,
-                    qw * dz + qx * dy - qy * dx + qz * dw,
-                )
-                n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-                if qw < 0.0:
-                    n = -n
-                qw, qx, qy, qz = qw * n, qx * n, qy * n, qz * n
-                self._q = [qw, qx, qy, qz]
-
-            # position / velocity: accelerometer rotated to NED plus gravity, per axis
-            qv = self._accel_noise * dt
-            qv *= qv
-            qb = self._bias_rw2 * dt
-            h, k, hq = dt, -0.5 * dt * dt, 0.5 * dt * qv
-            hhq = 0.5 * h * hq
-            for x, p, acc in (
-                (self._xn, self._pn, r00 * ax + r01 * ay + r02 * az),
-                (self._xe, self._pe, r10 * ax + r11 * ay + r12 * az),
-                (self._xd, self._pd, r20 * ax + r21 * ay + r22 * az + g),
-            ):
-                x0, x1, x2 = x
-                acc -= x2
-                x[0], x[1] = x0 + (x1 + 0.5 * acc * h) * h, x1 + acc * h
-                p00, p01, p02, p11, p12, p22 = p
-                u1 = p01 + h * p11 + k * p12
-                u2 = p02 + h * p12 + k * p22
-                w1 = p11 - h * p12
-                w2 = p12 - h * p22
-                # F P F^T + qv G G^T, F = [[1, h, k], [0, 1, -h], [0, 0, 1]], G = (h/2, 1, 0)
-                p[:] = (p00 + h * p01 + k * p02 + h * u1 + k * u2 + hhq,
-                        p01 - h * p02 + h * w1 + k * w2 + hq, u2, w1 - h * w2 + qv, w2, p22 + qb)
-
-        if self._aligned:
-            if not self._converged:
-                if (t - self._t_align >= self._converge_min_s
-                        and self._tilt_res < self._tilt_ok
-                        and self._head_res < self._head_ok):
-                    self._converged = True
-            elif self._tilt_res > self._tilt_lost or self._head_res > self._head_lost:
-                self._converged = False
-
-        xn, xe, xd = self._xn, self._xe, self._xd
-        corr = self._corr
-        if use_baro:
-            self._t_baro = t
-            down = self._home_alt - baro
-            if self._have_baro:
-                pd = self._pd
-                p00, p01, p02 = pd[0], pd[1], pd[2]
-                s = p00 + self._baro_var
-                y = down - xd[0]
-                ratio = y * y / (s * self._gate2)  # squared test ratio
-                # filtered over ~0.1 s, one outlier counting at most 2
-                self._baro_ratio += 0.05 * ((ratio if ratio < 2.0 else 2.0) - self._baro_ratio)
-                if ratio > 1.0:
-                    self._reject("baro_innovation")
-                    since = self._baro_reject_since
-                    if since is None:
-                        self._baro_reject_since = t
-                    elif t - since >= self._baro_reset_s:  # a step that persists: accept it
-                        corr[2] += down - xd[0]
-                        self._init_baro(down, keep_velocity=True)
-                        self.baro_resets += 1
-                else:
-                    self._baro_reject_since = None
-                    k0, k1, k2 = p00 / s, p01 / s, p02 / s
-                    dp, dv = k0 * y, k1 * y
-                    xd[0] += dp
-                    xd[1] += dv
-                    xd[2] += k2 * y
-                    corr[2] += dp
-                    corr[5] += dv
-                    pd[0] = p00 - k0 * p00
-                    pd[1] = p01 - k0 * p01
-                    pd[2] = p02 - k0 * p02
-                    pd[3] -= k1 * p01
-                    pd[4] -= k1 * p02
-                    pd[5] -= k2 * p02
-            else:
-                self._init_baro(down)
-
-        i = self._hist_i
-        self._hist[i] = (
-            t, xn[0] - corr[0], xe[0] - corr[1], xd[0] - corr[2],
-            xn[1] - corr[3], xe[1] - corr[4], xd[1] - corr[5],
-        )
-        i += 1
-        self._hist_i = 0 if i == self._n_hist else i
-        est = Estimate(
-            t,
-            np.array((xn[0], xe[0], xd[0])),
-            np.array((xn[1], xe[1], xd[1])),
-            np.array((qw, qx, qy, qz)),
-            np.array((wx, wy, wz)),
-        )
+        est = Estimate(t, out[0:3], out[3:6], out[6:10], out[10:13])
         self._estimate = est
         return est
 
-    def _init_baro(self, down: float, keep_velocity: bool = False) -> None:
-        """Set the down position to a barometer sample (m) and its variance to the baro's.
-
-        The first sample also zeroes the vertical velocity; a reset after a persistent
-        barometer step (`keep_velocity`) keeps it.
-        """
-        xd, pd = self._xd, self._pd
-        xd[0] = down
-        pd[0], pd[1], pd[2] = self._baro_var, 0.0, 0.0
-        if not keep_velocity:
-            xd[1] = 0.0
-            pd[3], pd[4] = (pd[3] if pd[3] < 1.0 else 1.0), 0.0
-        self._have_baro = True
-        self._baro_reject_since = None
-        self._baro_ratio = 0.0
-
     # ------------------------------------------------------------------ GNSS
-    def _delayed_state(self, t_meas: float) -> list[float] | None:
-        """Position and velocity NED at `t_meas` (s), corrected as the current state is."""
-        n = self._n_hist
-        i = (self._hist_i - 1) % n
-        newer = None
-        for _ in range(n):
-            h = self._hist[i]
-            if h is None:
-                break
-            if h[0] <= t_meas:
-                if newer is None or h[0] == t_meas:
-                    vals = list(h[1:])
-                else:
-                    f = (t_meas - h[0]) / (newer[0] - h[0])
-                    vals = [a + f * (b - a) for a, b in zip(h[1:], newer[1:], strict=True)]
-                return [v + cv for v, cv in zip(vals, self._corr, strict=True)]
-            newer = h
-            i = (i - 1) % n
-        if newer is None:
-            return None  # no IMU sample yet
-        return [v + cv for v, cv in zip(newer[1:], self._corr, strict=True)]  # oldest kept
-
     def update_gps(self, reading: GpsReading) -> bool:
         """Fuse one GNSS fix: horizontal position and NED velocity.
 
@@ -906,7 +1217,7 @@ class Estimator:
         if None in (t, lat, lon, alt, vel, eph, epv):
             self._reject("gps_nonfinite")
             return False
-        if not t > self._t_gps_last_stamp:
+        if not t > self._st[_S_T_GPS_STAMP]:
             self._reject("gps_time")
             return False
         try:
@@ -926,73 +1237,11 @@ class Estimator:
         except ValueError:
             self._reject("gps_nonfinite")
             return False
-        self._t_gps_last_stamp = t
-        self._t_gps = t
-        pn, pe = float(pos[0]), float(pos[1])
         vn, ve, vd = vel
-        delayed = self._delayed_state(t - c.gps_delay_s)
         r_pos = max(eph, c.gps_pos_std_min) ** 2
         r_vel = c.gps_vel_std ** 2
-        if not self._have_gps or delayed is None:
-            self._reset_horizontal(pn, pe, vn, ve, delayed, r_pos, r_vel)
-            self._have_gps = True
-            return True
-        gate = c.innovation_gate
-        gate2 = gate * gate
-        xs, ps, corr = self._x, self._p, self._corr
-        # test ratios y^2 / (gate^2 S); position: both horizontal axes pass or neither is fused
-        y_n, y_e = pn - delayed[0], pe - delayed[1]
-        pos_ratio = max(y_n * y_n / (gate2 * (ps[0][0] + r_pos)),
-                        y_e * y_e / (gate2 * (ps[1][0] + r_pos)))
-        v_in = (vn - delayed[3], ve - delayed[4], vd - delayed[5])
-        vel_ratio = max(v_in[i] ** 2 / (gate2 * (ps[i][3] + r_vel)) for i in range(3))
-        self._gps_pos_ratio, self._gps_vel_ratio = pos_ratio, vel_ratio
-        fused = False
-        if pos_ratio <= 1.0:
-            for i, y in ((0, y_n), (1, y_e)):
-                _, dp, dv = _kf_update(xs[i], ps[i], 0, y, r_pos, gate)
-                corr[i] += dp
-                corr[3 + i] += dv
-                v_in = tuple(v - dv if k == i else v for k, v in enumerate(v_in))
-            fused = True
-        else:
-            self._reject("gps_pos_innovation")
-        if vel_ratio <= 1.0:
-            for i in range(3):
-                _, dp, dv = _kf_update(xs[i], ps[i], 1, v_in[i], r_vel, math.inf)
-                corr[i] += dp
-                corr[3 + i] += dv
-            fused = True
-        else:
-            self._reject("gps_vel_innovation")
-        if fused and pos_ratio <= 1.0:
-            self._gps_reject_since = None
-        else:
-            if self._gps_reject_since is None:
-                self._gps_reject_since = t
-            elif t - self._gps_reject_since >= c.gps_reset_s:
-                self._reset_horizontal(pn, pe, vn, ve, delayed, r_pos, r_vel)
-                self.gps_resets += 1
-                self._gps_reject_since = None
-                return True
-        return fused
-
-    def _reset_horizontal(self, pn: float, pe: float, vn: float, ve: float,
-                          delayed: list[float] | None, r_pos: float, r_vel: float) -> None:
-        """Set the horizontal position and velocity to a fix, carried forward over the delay."""
-        xs, ps = self._x, self._p
-        for i, (p_fix, v_fix) in enumerate(((pn, vn), (pe, ve))):
-            x = xs[i]
-            dp = dv = 0.0
-            if delayed is not None:
-                dp, dv = x[0] - delayed[i], x[1] - delayed[3 + i]
-            new_p, new_v = p_fix + dp, v_fix + dv
-            self._corr[i] += new_p - x[0]
-            self._corr[3 + i] += new_v - x[1]
-            x[0], x[1] = new_p, new_v
-            p = ps[i]
-            p[0], p[1], p[2], p[3], p[4] = r_pos, 0.0, 0.0, r_vel, 0.0
-        self._gps_pos_ratio = self._gps_vel_ratio = 0.0
+        return bool(_gps_step(self._st, self._hist, self._cnt, self._cfg, t, float(pos[0]),
+                              float(pos[1]), vn, ve, vd, r_pos, r_vel))
 
     # ------------------------------------------------------------------ health
     def health(self, now_s: float | None = None) -> dict[str, Any]:
@@ -1017,55 +1266,35 @@ class Estimator:
             ``pos_std_m`` (horizontal), ``gps_resets``, ``baro_resets``; ``stationary`` (the
             high static gains are in use); and ``rejected`` (counts by reason).
         """
-        checks, pos_std = self._checks(now_s)
-        out: dict[str, Any] = dict(checks)
-        out["healthy"] = all(checks.values())
+        now = _NAN  # the kernel's "latest IMU time stamp"
+        if now_s is not None:
+            now = float(now_s)
+            if not math.isfinite(now):
+                now = -math.inf
+        checks = _checks(self._st, self._cfg, now)
+        v = self._st.tolist()
+        counts = self._cnt.tolist()
+        out: dict[str, Any] = dict(zip(_CHECK_NAMES, checks, strict=True))
+        out["healthy"] = all(checks)
         out.update(
-            stationary=self._static,
-            time_s=self._t if self._t is not None else math.nan,
-            tilt_residual_deg=math.degrees(self._tilt_res),
-            heading_residual_deg=math.degrees(self._head_res),
-            baro_test_ratio=self._baro_ratio,
-            gps_pos_test_ratio=self._gps_pos_ratio,
-            gps_vel_test_ratio=self._gps_vel_ratio,
-            pos_std_m=pos_std,
-            gps_resets=self.gps_resets,
-            baro_resets=self.baro_resets,
-            rejected=self.rejected,
+            stationary=v[_S_STATIC] != 0.0,
+            time_s=v[_S_T],
+            tilt_residual_deg=math.degrees(v[_S_TILT_RES]),
+            heading_residual_deg=math.degrees(v[_S_HEAD_RES]),
+            baro_test_ratio=v[_S_BARO_RATIO],
+            gps_pos_test_ratio=v[_S_GPS_POS_RATIO],
+            gps_vel_test_ratio=v[_S_GPS_VEL_RATIO],
+            pos_std_m=math.sqrt(max(v[_S_P], v[_S_P + 6])),
+            gps_resets=counts[_K_GPS_RESETS],
+            baro_resets=counts[_K_BARO_RESETS],
+            rejected=dict(zip(REJECT_REASONS, counts, strict=False)),
         )
         return out
-
-    def _checks(self, now_s: float | None) -> tuple[dict[str, bool], float]:
-        """The boolean checks of `health` and the horizontal position standard deviation."""
-        c = self.config
-        now = self._t_seen if now_s is None else float(now_s)
-        if not math.isfinite(now):
-            now = -math.inf
-        pos_std = math.sqrt(max(self._p[0][0], self._p[1][0]))
-        checks = {
-            "aligned": self._aligned,
-            "attitude_converged": self._converged,
-            "gyro_ok": now - self._t_gyro <= c.imu_timeout_s,
-            "accel_ok": now - self._t_gyro <= c.imu_timeout_s,  # accepted together
-            "mag_ok": now - self._t_mag <= c.mag_timeout_s,
-            "baro_ok": now - self._t_baro <= c.baro_timeout_s,
-            "gps_fix": self._have_gps,
-            "gps_ok": self._have_gps and now - self._t_gps <= c.gps_timeout_s,
-            "position_ok": self._have_gps and pos_std <= c.pos_converged_m,
-            "innovations_ok": (
-                self._baro_ratio < 1.0
-                and self._gps_pos_ratio <= 1.0
-                and self._gps_vel_ratio <= 1.0
-                and self._gps_reject_since is None
-                and self._baro_reject_since is None
-            ),
-        }
-        return checks, pos_std
 
     @property
     def healthy(self) -> bool:
         """True when every check of `health` passes (at the latest IMU time)."""
-        return all(self._checks(None)[0].values())
+        return _healthy(self._st, self._cfg)
 
 
 class FlightControllerEstimator:
@@ -1074,13 +1303,15 @@ class FlightControllerEstimator:
     ``estimate() -> Estimate | None``, ``healthy() -> bool``, ``reset()``.
 
     The estimator's home is the first 3D fix (the flight controller's origin too), so nothing
-    is estimated, and arming is refused, before the first fix.
+    is estimated, and arming is refused, before the first fix. Building one compiles the
+    kernels (or loads them from numba's cache, `warm_up`), so that the first fix does not.
     """
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
         self._config = config
         self._est: Estimator | None = None
         self._last: Estimate | None = None
+        warm_up()
 
     def update_imu(self, reading: ImuReading) -> None:
         if self._est is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import shutil
 import signal
 import socket
@@ -81,6 +82,28 @@ class GroundClient:
             if until is not None and until(msg):
                 return True
         return False
+
+    def drain(self, seconds: float, until=None) -> int:
+        """Keep the link alive (heartbeats) and read whatever arrives without decoding it, for
+        ``seconds`` or until ``until()`` is true; returns the bytes read.
+
+        For measurements: this client decodes in Python at 20-40 us a message, and with the
+        flight controller streaming telemetry in simulated time (x15 means 15 s of telemetry a
+        second) decoding takes a large share of a 2-core machine from the processes under
+        measurement. A ground station in C++ (QGroundControl) decodes in about 1 us."""
+        sock = self.m.port
+        t0 = time.time()
+        got = 0
+        while time.time() - t0 < seconds and not (until is not None and until()):
+            self.heartbeat()
+            readable, _, _ = select.select([sock], [], [], 0.05)
+            while readable:
+                try:
+                    got += len(sock.recv(65536))
+                except (BlockingIOError, InterruptedError):
+                    break
+                readable, _, _ = select.select([sock], [], [], 0.0)
+        return got
 
     def _note(self, msg) -> None:
         t = msg.get_type()

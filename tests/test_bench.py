@@ -15,8 +15,10 @@ def test_every_benchmark_runs_small(tmp_path):
                        stdin=subprocess.DEVNULL)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     res = json.loads(out.read_text())
-    for name in ("bench_plant", "bench_synthesis", "bench_campaign", "bench_cycle", "bench_hil"):
+    for name in ("bench_plant", "bench_estimator", "bench_synthesis", "bench_campaign",
+                 "bench_cycle", "bench_hil"):
         assert "error" not in res[name], res[name]
     assert res["bench_plant"]["single_steps_per_s"] > 0
+    assert res["bench_estimator"]["update_imu_us"] > 0
     assert res["bench_hil"]["lockstep"]["real_time_factor"] > 0
     assert res["bench_cycle"]["truth"]["flew"] and res["bench_cycle"]["estimator"]["flew"]

@@ -4,8 +4,8 @@ glitches, rejection of bad readings, health and reproducibility."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -19,6 +19,7 @@ from plant.readings import GpsReading, ImuReading
 from plant.sensors import SensorConfig, SensorSuite
 from plant.sim import Simulator
 from plant.trim import resting_state, trim
+from tests import estimator_reference
 
 G = 9.80665
 IMU_DT = 0.004  # s, 250 Hz
@@ -382,20 +383,23 @@ def test_estimate_type_and_config_validation() -> None:
         Estimator((47.0, 8.0, 400.0))  # type: ignore[arg-type]
 
 
-def test_update_imu_is_fast() -> None:
-    """Well under 100 us per sample on a normal machine; the bound here is loose so that a
-    loaded test machine does not fail it, but a slow path (scipy, big arrays) would."""
-    sensors = SensorSuite(SensorConfig(), HOME, seed=14)
-    q = np.array([1.0, 0.0, 0.0, 0.0])
-    force = np.array([0.0, 0.0, -G])
-    readings = [sensors.imu(k * IMU_DT, q, np.zeros(3), force, np.zeros(3), np.zeros(3))
-                for k in range(4000)]
-    est = Estimator(HOME)
-    for r in readings[:1000]:
-        est.update_imu(r)
-    it = iter(readings[1000:])
-    per_call = min(timeit.repeat(lambda: est.update_imu(next(it)), number=1000, repeat=3)) / 1000
-    assert per_call < 250e-6
+def test_health_and_counters_are_python_scalars() -> None:
+    """The compiled state is read back as Python bool, int and float, never numpy scalars."""
+    est, _, _ = _converged_estimator(seed=16, seconds=3.0)
+    h = est.health()
+    for key, value in h.items():
+        if key == "rejected":
+            assert all(type(n) is int for n in value.values())
+        elif key.endswith("_resets"):
+            assert type(value) is int, key
+        elif key in ("time_s", "pos_std_m") or key.endswith(("_deg", "_ratio")):
+            assert type(value) is float, key
+        else:
+            assert type(value) is bool, key
+    assert type(est.healthy) is bool
+    assert type(est.gps_resets) is int and type(est.baro_resets) is int
+    for arr in (est.gyro_bias, est.accel_bias_ned, est.position_std, est.velocity_std):
+        assert arr.dtype == np.float64 and arr.shape == (3,)
 
 
 def test_baro_step_is_rejected_then_accepted_when_it_persists() -> None:
@@ -414,3 +418,40 @@ def test_baro_step_is_rejected_then_accepted_when_it_persists() -> None:
     assert est.baro_resets == 1  # ... until it has persisted for baro_reset_s
     assert est.estimate.pos_ned[2] == pytest.approx(-20.0, abs=0.5)
     assert est.health()["innovations_ok"]
+
+
+# ----------------------------------------------------------------------------- reference
+
+
+def _first_difference(a: np.ndarray, b: np.ndarray) -> str:
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return f"shape {a.shape} {a.dtype} != {b.shape} {b.dtype}"
+    equal = a == b
+    if a.dtype.kind == "f":
+        equal |= np.isnan(a) & np.isnan(b)
+    bad = np.argwhere(~equal)
+    i = tuple(int(k) for k in bad[0])
+    return f"{len(bad)} values differ, first at {i}: {a[i]!r} != {b[i]!r}"
+
+
+def test_reference_runs_are_reproduced_exactly() -> None:
+    """Every output of the reference runs (tests/estimator_reference.py: rest, flight, GNSS
+    jump, barometer step, bad readings of every kind, time going backwards, magnetometer
+    disturbance, IMU gaps, alignment, hil-fc's interface) is bit for bit what the pure-Python
+    estimator gave when tests/data/estimator_reference.npz was written."""
+    ref = np.load(estimator_reference.PATH)
+    new = estimator_reference.generate()
+    assert sorted(new) == sorted(ref.files)
+    for key in ref.files:
+        if key == "log":
+            continue
+        a, b = new[key], ref[key]
+        same = (a.dtype == b.dtype and a.shape == b.shape
+                and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"))
+        assert same, f"{key}: {_first_difference(a, b)}"
+    log_new, log_ref = json.loads(str(new["log"])), json.loads(str(ref["log"]))
+    assert list(log_new) == list(log_ref)
+    for run, entries in log_ref.items():
+        assert len(log_new[run]) == len(entries), run
+        for got, want in zip(log_new[run], entries, strict=True):
+            assert got == want, f"{run}: {got} != {want}"
