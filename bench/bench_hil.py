@@ -63,6 +63,7 @@ def _run(tmp: Path, gains: Path, duration: float, realtime: bool,
         "lockstep_real_time_factor": st["lockstep_real_time_factor"],
         "jitter_us": st["jitter_us"],
         "sensor_to_actuator_latency_us": st["sensor_to_actuator_latency_us"],
+        "lockstep_cycle_us": st["lockstep_cycle_us"],
         "plant_messages_per_s": {"sent": link["tx_frames"] / wall,
                                  "received": link["rx_frames"] / wall},
     }
@@ -108,6 +109,12 @@ def report(r: dict) -> None:
     print(f"  lockstep with the ground client decoding every message in Python: "
           f"x{r['lockstep_gcs_decoding']['lockstep_real_time_factor']:.2f} real time "
           f"(a third busy process on {m['cores']} cores)")
+    for label, run_ in (("--truth", ls), ("estimator", r["lockstep_estimator"])):
+        c = run_["lockstep_cycle_us"]
+        print(f"  lockstep period ({label}, wall): p50 {c['p50']:.0f} us = "
+              f"x{1e6 / 250.0 / max(c['p50'], 1e-9):.1f} without stalls; "
+              f"{c['over_1ms']} periods over 1 ms took {100 * c['over_1ms_share']:.0f} % "
+              f"of the time")
     lat = ls["sensor_to_actuator_latency_us"]
     print(f"  sensor-to-actuator latency (lockstep, wall): p50 {lat['p50']:.0f} us, "
           f"p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us")

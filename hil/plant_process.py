@@ -92,6 +92,7 @@ class PlantStats:
     # percentiles and maxima reported are over that window
     jitter_us: deque = field(default_factory=lambda: deque(maxlen=SENSOR_HZ * 600))
     latency_us: deque = field(default_factory=lambda: deque(maxlen=SENSOR_HZ * 600))
+    cycle_us: deque = field(default_factory=lambda: deque(maxlen=SENSOR_HZ * 600))  # lockstep
     lockstep_steps: int = 0
     lockstep_wall_s: float = 0.0
     wake: WakeMargin = field(default_factory=WakeMargin)  # realtime: the learned busy-wait
@@ -116,10 +117,24 @@ class PlantStats:
                 "p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
                 "p99": float(np.percentile(lat, 99)), "max": float(np.max(lat)),
                 "mean": float(np.mean(lat))},
+            "lockstep_cycle_us": _cycle_summary(self.cycle_us),
             "wake_margin_us": self.wake.margin_s * 1e6,
             "failsafe_events": self.failsafe_events,
             "link": link.counters(),
         }
+
+
+def _cycle_summary(cycle_us) -> dict:
+    """Wall time of the lockstep periods: the median is the code and the two wake-ups, the
+    periods over 1 ms are stalls (a process preempted or descheduled), with the share of the
+    lockstep's wall time they took."""
+    c = np.asarray(cycle_us) if cycle_us else np.zeros(1)
+    slow = c[c > 1000.0]
+    total = float(np.sum(c))
+    return {"p50": float(np.percentile(c, 50)), "p99": float(np.percentile(c, 99)),
+            "max": float(np.max(c)), "over_1ms": int(slow.size),
+            "over_1ms_share": float(np.sum(slow)) / total if total > 0 else 0.0,
+            "window_steps": int(len(cycle_us))}
 
 
 class PlantServer:
@@ -305,7 +320,9 @@ class PlantServer:
                 if self._got_lockstep:
                     self.advance()
                     self.stats.lockstep_steps += 1
-                    self.stats.lockstep_wall_s += time.perf_counter() - t_cycle
+                    dt = time.perf_counter() - t_cycle
+                    self.stats.lockstep_wall_s += dt
+                    self.stats.cycle_us.append(dt * 1e6)
                 next_t = time.perf_counter()  # real-time pacing, if it resumes, starts now
         self.stats.wall_time_s = time.perf_counter() - t_wall0
         return self.stats.summary(self.link)

@@ -63,6 +63,12 @@ def test_lockstep_paces_to_the_wall_clock_until_armed_then_races():
         assert server.stats.lockstep_steps > 0
         fc.armed = False
         assert sim_rate(1.0) == pytest.approx(1.0, abs=0.05)  # landed and disarmed
+        # every lockstep period's wall time is kept: together they are the lockstep's time
+        st = server.stats
+        cyc = st.summary(link)["lockstep_cycle_us"]
+        assert cyc["window_steps"] == len(st.cycle_us) == st.lockstep_steps
+        assert sum(st.cycle_us) * 1e-6 == pytest.approx(st.lockstep_wall_s, rel=1e-9)
+        assert 0 < cyc["p50"] <= cyc["p99"] <= cyc["max"] and 0 <= cyc["over_1ms_share"] <= 1
     finally:
         server.stop()
         fc.stop = True
