@@ -472,7 +472,6 @@ class FlightController:
         healthy = getattr(estimator, "healthy", None)
         ok = estimate is not None and (healthy() if healthy is not None else True)
         ap.update_vehicle(t, estimate, ok)
-        ap.update_state_machine(now)
         sm = ap.sm
         armed = sm.armed
         out = _NO_OUTPUT
@@ -488,6 +487,11 @@ class FlightController:
         self._send(cmd)
         ap.actuator = cmd
         ap.attitude_setpoint = self.law.attitude_setpoint
+        # The automatic transitions on this sample's estimate (take-off altitude reached,
+        # touch-down, failsafes) after the answer went out, off the lockstep's critical path:
+        # they take effect from the next sample's target, 4 ms later, as PX4's navigator
+        # output reaches its controllers on their next cycle.
+        ap.update_state_machine(now)
         return cmd
 
     def _simulation_restarted(self, t_s: float) -> None:
