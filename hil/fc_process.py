@@ -83,6 +83,7 @@ DEFAULT_LAW = "controller.law:make_law"
 DEFAULT_ESTIMATOR = "controller.estimator:make_estimator"
 SIM_RESTART_S = 0.5  # sim time going back more than this (or at all after a reconnection): restart
 TRUTH_MAX_AGE_S = 0.1  # truth older than this (sim time) makes the truth estimator unhealthy
+TRUTH_WAIT_S = 0.002  # --truth: how long a sample waits for the truth sent right behind it
 SIM_LOSS_S = 0.08  # HIL_SENSOR silence (wall clock) that means the simulator is lost
 MAX_RANGE_M = (100_000.0, 10_000.0)  # a fix or truth farther from the origin (horizontal,
 # vertical, m) is refused: it would be a teleport, and a home there would be out of range
@@ -164,7 +165,8 @@ def _as_estimate(raw: Any) -> Estimate | None:
         vel = c(raw.vel_ned, dtype=float).reshape(3)
         quat = c(raw.quat, dtype=float).reshape(4)
         rates = c(raw.rates, dtype=float).reshape(3)
-        e = Estimate(float(getattr(raw, "time_s", math.nan)), pos, vel, quat, rates)
+        t = getattr(raw, "time_s", None)  # controller.law.Estimate calls it t
+        e = Estimate(float(getattr(raw, "t", math.nan) if t is None else t), pos, vel, quat, rates)
     except (AttributeError, TypeError, ValueError):
         return None
     w, x, y, z = q = quat.tolist()
@@ -339,6 +341,7 @@ class FlightController:
         }  # fmt: skip
         self._last_sensor_wall: float | None = None
         self._sample_gap_s = math.inf  # wall time between the last two sensor batches
+        self._truth_usec = -1  # time stamp of the last truth flown on (-1: none yet)
         self._lockstep_spin_s = lockstep_spin_s()  # 0 under SCHED_FIFO (hil/realtime.py)
         self._sim_lost_at: float | None = None
         self._sim_hb_next = 0.0
@@ -366,20 +369,17 @@ class FlightController:
         self.sim.send_fields(HIL_ACTUATOR_CONTROLS, hil_actuator_controls_fields(cmd))
 
     def handle_sim(self, msgs: list[Any], now: float) -> None:
-        """Apply one batch from the simulator: GPS and truth first, then each sensor step."""
-        sensors = []
-        truth = None
-        for m in msgs:
-            kind = m.get_type()
-            if kind == "HIL_SENSOR":
-                sensors.append(m)
-            elif kind == "HIL_GPS":
-                self._gps(m, now)
-            elif kind == "HIL_STATE_QUATERNION":
-                if self.truth_mode:
-                    self._truth(m)
-                else:
-                    truth = m
+        """Apply one batch from the simulator: GPS and truth first, then each sensor step.
+
+        hil-plant sends HIL_STATE_QUATERNION right behind its HIL_SENSOR (PlantServer's
+        ``send_sensors``): flying on the truth, a sample waits for its truth (at most
+        ``TRUTH_WAIT_S``, and only once a truth has come at all)."""
+        sensors: list[Any] = []
+        truth = self._sort_sim(msgs, sensors, now)
+        if self.truth_mode and sensors and self._truth_usec >= 0 and (
+                self._truth_usec < sensors[-1].time_usec):
+            more = self.sim.poll(TRUTH_WAIT_S, spin_s=min(TRUTH_WAIT_S, self._lockstep_spin_s))
+            self._sort_sim(more, sensors, now)
         for m in sensors:
             self.control_step(m, now)
         if truth is not None:
@@ -395,6 +395,23 @@ class FlightController:
                 self._sim_lost_at = None
                 self._report_sim(mavlink2.MAV_SEVERITY_NOTICE,
                                  f"simulator back after {gap:.2f} s: sensors healthy")
+
+    def _sort_sim(self, msgs: list[Any], sensors: list[Any], now: float) -> Any:
+        """GPS and (flying on it) truth applied, HIL_SENSOR appended to ``sensors``; returns
+        the last truth message when not flying on it (for the estimate's error)."""
+        truth = None
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "HIL_SENSOR":
+                sensors.append(m)
+            elif kind == "HIL_GPS":
+                self._gps(m, now)
+            elif kind == "HIL_STATE_QUATERNION":
+                if self.truth_mode:
+                    self._truth(m)
+                else:
+                    truth = m
+        return truth
 
     def check_sim(self, now: float) -> None:
         """Simulator watchdog (call every loop turn): report a lost and a regained plant, and
@@ -446,6 +463,7 @@ class FlightController:
 
     def _truth(self, m: Any) -> None:
         self.counts["truth"] += 1
+        self._truth_usec = m.time_usec
         ap = self.autopilot
         if ap.origin is None:
             ap.set_origin(Home(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3))
@@ -500,6 +518,7 @@ class FlightController:
         log.warning("simulation time went back %.3f -> %.3f s: new simulation, resetting",
                     ap.sim_time_s, t_s)  # fmt: skip
         self.counts["sim_restarts"] += 1
+        self._truth_usec = -1
         ap.sim_time_s = t_s
         ap.sm.disarm(ap.status(), force=True)
         ap.origin = ap.home = ap.home_ned = None
@@ -549,8 +568,8 @@ class FlightController:
         (HIL_STATE_QUATERNION, when the plant sends it) and keep the error statistics."""
         est = self.autopilot.estimate
         origin = self.autopilot.origin
-        if est is None or origin is None:
-            return
+        if est is None or origin is None or self.autopilot.sim_time_s != m.time_usec * 1e-6:
+            return  # compared only with the estimate of the same sample
         truth = hil_state_to_truth(m, origin)
         w, x, y, z = est.quat.tolist()
         tw, tx, ty, tz = truth.quat.tolist()

@@ -28,6 +28,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -184,7 +185,10 @@ class PlantServer:
             codec.encode(fields, 0, 1, 1)
 
         for _ in range(SENSOR_HZ):
-            if self._period(sim, sensors, encode):
+            truth, fix = self._period(sim, sensors, encode)
+            if truth is not None:
+                encode(HIL_STATE_QUATERNION, hil_state_fields(truth))
+            if fix:
                 break
             sim.step(self._u(), PHYSICS_HZ // SENSOR_HZ)
 
@@ -196,25 +200,32 @@ class PlantServer:
         return np.array((c.throttle, c.roll, c.pitch, c.yaw))
 
     def send_sensors(self) -> None:
-        """Read the sensors at the current state and send the period's messages in one write."""
-        self.link.cork()
-        self._period(self.sim, self.sensors, self.link.send_fields)
-        self.link.flush()
+        """Read the sensors at the current state and send the period's messages: HIL_GPS (when
+        a fix is due) and HIL_SENSOR in one write, then HIL_STATE_QUATERNION in a second.
+
+        The flight controller acts on the first write; the ground truth is built and sent
+        while it does (a flight controller flying on the truth, ``hil-fc --truth``, waits the
+        few microseconds for it)."""
+        link = self.link
+        link.cork()
+        truth, _ = self._period(self.sim, self.sensors, link.send_fields)
+        link.flush()
         self._sent_wall = time.perf_counter()
         self._sent_usec = int(round(self.sim.t * 1e6))
+        if truth is not None:
+            link.send_fields(HIL_STATE_QUATERNION, hil_state_fields(truth))
 
-    def _period(self, sim, sensors, send) -> bool:
-        """One sensor period's readings of ``sim`` by ``sensors``, each message given to
-        ``send(codec, fields)``; True if it held a GPS fix."""
+    def _period(self, sim, sensors, send) -> tuple[Any, bool]:
+        """One sensor period's readings of ``sim`` by ``sensors``: HIL_GPS (if due) and
+        HIL_SENSOR given to ``send(codec, fields)``; returns the truth sample (None without
+        truth) and whether a GPS fix was due."""
         imu, truth, fix = sensors.sample(
             sim.t, sim.x, sim.specific_force(), sim.wind_ned,
             truth=self.truth and self.stats.steps % TRUTH_EVERY == 0)
-        if truth is not None:
-            send(HIL_STATE_QUATERNION, hil_state_fields(truth))
         if fix is not None:
             send(HIL_GPS, hil_gps_fields(fix))
         send(HIL_SENSOR, hil_sensor_fields(imu))
-        return fix is not None
+        return truth, fix is not None
 
     def _heartbeat(self, now_wall: float) -> None:
         if now_wall >= self._hb_next:

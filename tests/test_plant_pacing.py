@@ -8,10 +8,21 @@ import time
 
 import pytest
 
+import hil.fc_process as fcp
+from hil.codec import decode_frames
+from hil.fc_process import FlightController
 from hil.link import Link
 from hil.plant_process import PlantServer
 from hil.realtime import apply_priority
-from hil.wire import HIL_ACTUATOR_CONTROLS, ActuatorCommand, hil_actuator_controls_fields
+from hil.wire import (
+    HIL_ACTUATOR_CONTROLS,
+    HIL_SENSOR,
+    HIL_STATE_QUATERNION,
+    ActuatorCommand,
+    hil_actuator_controls_fields,
+    hil_sensor_fields,
+    hil_state_fields,
+)
 from plant.params import load_params
 from plant.scenario import load_scenario
 
@@ -99,3 +110,84 @@ def test_wake_margin_learns_how_late_this_machine_wakes():
     for _ in range(100):  # never more than the cap, whatever the machine does
         m.note(0.05)
     assert m.margin_s == MAX_SPIN_S
+
+
+class _Zero:
+    """A control law that commands nothing (the test looks at what the FC knows, not flies)."""
+
+    def update(self, t_s, estimate, target):
+        return (0.0, 0.0, 0.0, 0.0)
+
+
+def test_truth_follows_the_sensors_and_an_fc_flying_on_it_waits_for_it(monkeypatch):
+    """hil-plant sends HIL_SENSOR first and HIL_STATE_QUATERNION in a write of its own right
+    behind it (so a flight controller on its own estimator acts without decoding the truth);
+    hil-fc --truth then holds each sample until the truth of the same time is in."""
+    port = _port()
+    link = Link(f"tcpin:127.0.0.1:{port}", source_system=1, source_component=51)
+    server = PlantServer(link, load_scenario("paper"), load_params())
+    raw = socket.create_connection(("127.0.0.1", port))
+    try:
+        for _ in range(100):
+            link.poll(0.01)
+            if link.connected:
+                break
+        server.send_sensors()
+        time.sleep(0.05)
+        msgs, _ = decode_frames(raw.recv(65536))
+        kinds = [m.get_type() for m in msgs if m.get_type() != "HEARTBEAT"]
+        assert kinds[-2:] == ["HIL_SENSOR", "HIL_STATE_QUATERNION"], kinds
+        assert msgs[-1].time_usec == msgs[-2].time_usec
+    finally:
+        raw.close()
+        link.close()
+
+    # the FC side, against a simulator socket of our own
+    sensors = server.sensors
+    sim = server.sim
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    fc = FlightController(_Zero(), sim_url=f"tcp:127.0.0.1:{srv.getsockname()[1]}",
+                          gcs_urls=[])  # fmt: skip
+    try:
+        srv.settimeout(5.0)
+        for _ in range(100):
+            fc.sim.poll(0.01)
+            if fc.sim.connected:
+                break
+        plant_side, _ = srv.accept()
+        seq = iter(range(256))
+
+        def frames(t: float) -> tuple[bytes, bytes]:
+            imu, truth, _ = sensors.sample(t, sim.x, sim.specific_force(), sim.wind_ned)
+            return (HIL_SENSOR.encode(hil_sensor_fields(imu), next(seq), 1, 51),
+                    HIL_STATE_QUATERNION.encode(hil_state_fields(truth), next(seq), 1, 51))
+
+        s0, t0 = frames(0.004)
+        plant_side.sendall(s0 + t0)  # the first sample: both at once
+        time.sleep(0.05)
+        fc.handle_sim(fc.sim.poll(0.5), time.monotonic())
+        assert fc.autopilot.estimate.time_s == pytest.approx(0.004)
+        monkeypatch.setattr(fcp, "TRUTH_WAIT_S", 2.0)  # a loaded machine's timer, not the FC
+        s1, t1 = frames(0.008)
+        plant_side.sendall(s1)  # then the truth 50 ms behind its sample
+        late = threading.Timer(0.05, plant_side.sendall, (t1,))
+        late.start()
+        got = fc.sim.poll(0.5)
+        assert [m.get_type() for m in got] == ["HIL_SENSOR"]
+        fc.handle_sim(got, time.monotonic())
+        late.join()
+        assert fc.counts["truth"] == 2
+        assert fc.autopilot.estimate.time_s == pytest.approx(0.008), "flew on the old truth"
+        # a truth that never comes holds the sample only TRUTH_WAIT_S, then it flies on
+        monkeypatch.setattr(fcp, "TRUTH_WAIT_S", 0.01)
+        s2, _ = frames(0.012)
+        plant_side.sendall(s2)
+        got = fc.sim.poll(0.5)
+        fc.handle_sim(got, time.monotonic())
+        assert fc.counts["sensor_steps"] == 3 and fc.counts["truth"] == 2
+        plant_side.close()
+    finally:
+        fc.close()
+        srv.close()
