@@ -6,9 +6,9 @@ at least 20x real time at 250 Hz; real-time step jitter p99 at most 1 ms.
 
 A ground client (tests/hil_helpers.GroundClient) arms and commands the take-off, then keeps the
 link alive and reads the telemetry without decoding it: in lockstep the flight controller
-streams in simulated time, and decoding 15 seconds of telemetry a second in Python (20-40 us a
-message) would take a large share of a 2-core machine from the two processes measured. One more
-lockstep run, with the client decoding everything, shows that cost.
+streams in simulated time, and decoding 15 seconds of telemetry a second in Python would take
+a large share of a 2-core machine from the two processes measured. One more lockstep run, with
+the client decoding everything, shows that cost.
 """
 
 from __future__ import annotations

@@ -770,17 +770,18 @@ class Link:
         if self.accept_sysid is not None and not self.accept_sysid(sysid):
             self._drop("wrong_sysid", f"{kind} from system {sysid}")
             return
-        if self.signing and not (m.get_signed() and self._fresh_timestamp(m)):
-            if m.get_signed():
-                why = "bad signature"
-                detail = "replayed or stale timestamp"
-            else:
+        if self.signing:
+            why = detail = None
+            if not m.get_signed():
                 signed = bool(m._header.incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED)
                 why = detail = "bad signature" if signed else "unsigned"
-            self._drop(why.replace(" ", "_"), f"{kind} from system {sysid}: {detail}")
-            if self.on_invalid is not None:
-                self.on_invalid(m, why)
-            return
+            elif not self._fresh_timestamp(m):
+                why, detail = "bad signature", "replayed or stale timestamp"
+            if why is not None:
+                self._drop(why.replace(" ", "_"), f"{kind} from system {sysid}: {detail}")
+                if self.on_invalid is not None:
+                    self.on_invalid(m, why)
+                return
         if self.validator is not None:
             try:
                 reason = self.validator(m)

@@ -28,7 +28,6 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -185,10 +184,7 @@ class PlantServer:
             codec.encode(fields, 0, 1, 1)
 
         for _ in range(SENSOR_HZ):
-            truth, fix = self._period(sim, sensors, encode)
-            if truth is not None:
-                encode(HIL_STATE_QUATERNION, hil_state_fields(truth))
-            if fix:
+            if self._period(sim, sensors, encode):
                 break
             sim.step(self._u(), PHYSICS_HZ // SENSOR_HZ)
 
@@ -206,26 +202,31 @@ class PlantServer:
         The flight controller acts on the first write; the ground truth is built and sent
         while it does (a flight controller flying on the truth, ``hil-fc --truth``, waits the
         few microseconds for it)."""
-        link = self.link
-        link.cork()
-        truth, _ = self._period(self.sim, self.sensors, link.send_fields)
-        link.flush()
+        self.link.cork()
+        self._period(self.sim, self.sensors, self.link.send_fields, self._sensors_sent)
+
+    def _sensors_sent(self) -> None:
+        """The first write of a period: what was corked goes out, and the latency clock starts
+        (the truth sent after it goes out at once, uncorked)."""
+        self.link.flush()
         self._sent_wall = time.perf_counter()
         self._sent_usec = int(round(self.sim.t * 1e6))
-        if truth is not None:
-            link.send_fields(HIL_STATE_QUATERNION, hil_state_fields(truth))
 
-    def _period(self, sim, sensors, send) -> tuple[Any, bool]:
-        """One sensor period's readings of ``sim`` by ``sensors``: HIL_GPS (if due) and
-        HIL_SENSOR given to ``send(codec, fields)``; returns the truth sample (None without
-        truth) and whether a GPS fix was due."""
+    def _period(self, sim, sensors, send, between=None) -> bool:
+        """One sensor period's readings of ``sim`` by ``sensors``, each message given to
+        ``send(codec, fields)``: HIL_GPS (if due), HIL_SENSOR, then ``between()`` (if given),
+        then HIL_STATE_QUATERNION (unless the truth is off); True if a GPS fix was due."""
         imu, truth, fix = sensors.sample(
             sim.t, sim.x, sim.specific_force(), sim.wind_ned,
             truth=self.truth and self.stats.steps % TRUTH_EVERY == 0)
         if fix is not None:
             send(HIL_GPS, hil_gps_fields(fix))
         send(HIL_SENSOR, hil_sensor_fields(imu))
-        return truth, fix is not None
+        if between is not None:
+            between()
+        if truth is not None:
+            send(HIL_STATE_QUATERNION, hil_state_fields(truth))
+        return fix is not None
 
     def _heartbeat(self, now_wall: float) -> None:
         if now_wall >= self._hb_next:

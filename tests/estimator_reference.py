@@ -153,19 +153,26 @@ def _static(run: Run, est: Estimator, sensors: SensorSuite, t0: float, seconds: 
     return t0 + n * IMU_DT
 
 
-def _fly(run: Run, sim: Simulator, sensors: SensorSuite, est: Estimator, seconds: float,
-         u_of_t) -> None:
-    """The plant flown open loop on ``u_of_t(t)`` for ``seconds``, its sensors fed to ``est``."""
+def flown(sim: Simulator, sensors: SensorSuite, seconds: float, u_of_t):
+    """The plant flown open loop on ``u_of_t(t)`` for ``seconds``, one IMU sample at a time:
+    yields ``(t, x, vel_ned, imu, fix)`` (``fix`` None when no GNSS sample is due), and steps
+    the plant (4 x 1 ms) when the caller asks for the next one."""
     for k in range(int(round(seconds / IMU_DT))):
         t = k * IMU_DT
         x = sim.x
         vel = dcm(x[6:10]) @ x[3:6]
         imu = sensors.imu(t, x[6:10], x[10:13], sim.specific_force(), x[0:3], vel)
-        fix = sensors.gps(t, x[0:3], vel)
+        yield t, x, vel, imu, sensors.gps(t, x[0:3], vel)
+        sim.step(u_of_t(t), 4)
+
+
+def _fly(run: Run, sim: Simulator, sensors: SensorSuite, est: Estimator, seconds: float,
+         u_of_t) -> None:
+    """`flown`, its sensors fed to ``est`` and recorded."""
+    for _, _, _, imu, fix in flown(sim, sensors, seconds, u_of_t):
         run.imu(est, imu)
         if fix is not None:
             run.fix(est, fix)
-        sim.step(u_of_t(t), 4)
 
 
 def _rest(home: Home, params) -> Run:

@@ -87,10 +87,10 @@ class GroundClient:
         """Keep the link alive (heartbeats) and read whatever arrives without decoding it, for
         ``seconds`` or until ``until()`` is true; returns the bytes read.
 
-        For measurements: this client decodes in Python at 20-40 us a message, and with the
-        flight controller streaming telemetry in simulated time (x15 means 15 s of telemetry a
-        second) decoding takes a large share of a 2-core machine from the processes under
-        measurement. A ground station in C++ (QGroundControl) decodes in about 1 us."""
+        For measurements: this client decodes in Python, and with the flight controller
+        streaming telemetry in simulated time (x15 means 15 s of telemetry a second) decoding
+        takes a large share of a 2-core machine from the processes under measurement
+        (bench/bench_hil.py prints a run with and one without it)."""
         sock = self.m.port
         t0 = time.time()
         got = 0

@@ -59,18 +59,12 @@ def _fly_sim(sim: Simulator, u_of_t, seconds: float, sensors: SensorSuite,
              est: Estimator) -> Log:
     """Step a Simulator (4 x 1 ms per IMU sample) and feed its sensors to the estimator."""
     rows = []
-    for k in range(int(round(seconds / IMU_DT))):
-        t = k * IMU_DT
-        x = sim.x
-        vel = dcm(x[6:10]) @ x[3:6]
-        imu = sensors.imu(t, x[6:10], x[10:13], sim.specific_force(), x[0:3], vel)
-        fix = sensors.gps(t, x[0:3], vel)
+    for t, x, vel, imu, fix in estimator_reference.flown(sim, sensors, seconds, u_of_t):
         e = est.update_imu(imu)
         if fix is not None:
             est.update_gps(fix)
         rows.append((t, _attitude_error_deg(e.quat, x[6:10]), _heading_error_deg(e.quat, x[6:10]),
                      *(e.pos_ned - x[0:3]), *(e.vel_ned - vel), est.healthy))
-        sim.step(u_of_t(t), 4)
     return _log(rows)
 
 
