@@ -57,8 +57,8 @@ def evaluate(x, u, wind_ned, p, xdot, diag):
     ay = vb - (r[1] * wn + r[4] * we + r[7] * wd)
     az = wb - (r[2] * wn + r[5] * we + r[8] * wd)
 
-    omega_dot = motor_lag(omega, u[0], p)
     s, thrust, torque, _ = rotor_flow(omega, -az, p)
+    omega_dot = motor_lag(omega, u[0], torque, p)
 
     gx, gy, gz = gravity_force(r[6], r[7], r[8], p)
     vfx, vfy, vfz, vmx, vmy, vmz = vane_loads(s, d_roll, d_pitch, d_yaw, p)

@@ -155,6 +155,76 @@ def test_climb_reduces_thrust_and_descent_increases_it():
     assert t_up < t0 < t_dn
 
 
+@pytest.mark.parametrize("pitch_75", [0.0, 0.1, 0.2, 0.35])
+def test_stopped_rotor_in_through_flow_turns_only_as_a_windmill(pitch_75):
+    """Rotor stopped, vanes neutral, 8 m/s of air through the duct (the vehicle climbing
+    through a sinking air mass): the yaw torque on the body is the stalled flat blades' windmill
+    torque, zero for flat blades and small, not the small-angle blade element's -kb s^2
+    (-6.9 N m here) that does not depend on the pitch. It joins the spinning rotor's smoothly."""
+    from plant.components.rotor import rotor_flow
+    from plant.params import P_A0, P_CHORD, P_NB, P_R, P_STATOR, P_THETA
+
+    v = PARAMS.vector.copy()
+    v[P_THETA] = pitch_75
+    p = SimpleNamespace(vector=v)
+    x = make_state(pos_ned=(0.0, 0.0, -50.0))
+    wind = np.array([0.0, 0.0, 8.0])  # sinking air: it flows down through the duct
+    xd = derivative(x, np.zeros(4), wind, p.vector)
+    yaw_moment = (PARAMS.inertia @ xd[10:13])[2]
+    rho, nb, c, r = v[P_RHO], v[P_NB], v[P_CHORD], v[P_R]
+    s = rotor_flow(0.0, 8.0, v)[0]
+    assert s == pytest.approx(8.0)
+    # flat plate at 90 deg - pitch to the flow: normal force 2 cos^2(pitch), its in-plane share
+    # sin(pitch), over blades of chord c from the hub to R: it drives the rotor as a windmill
+    flat_plate = -0.5 * nb * rho * c * r * r * s * s * math.cos(pitch_75) ** 2 \
+        * math.sin(pitch_75)
+    assert yaw_moment == pytest.approx((1.0 - v[P_STATOR]) * flat_plate, abs=1e-9)
+    small_angle_artefact = 0.25 * nb * rho * v[P_A0] * c * r * r * s * s
+    assert small_angle_artefact == pytest.approx(6.9, abs=0.05)
+    assert abs(rotor_flow(0.0, 8.0, v)[2]) < 0.15 * small_angle_artefact
+    if pitch_75 == 0.0:
+        assert yaw_moment == 0.0
+    # smooth: a slowly turning rotor has nearly the stopped rotor's torque
+    for omega in (1e-6, 1e-3, 0.1):
+        assert rotor_flow(omega, 8.0, v)[2] == pytest.approx(rotor_flow(0.0, 8.0, v)[2],
+                                                             abs=0.02 * (1 + omega))
+
+
+def test_motor_shaft_torque_never_exceeds_its_limit():
+    """The motor delivers J_r d(omega)/dt + the rotor's aerodynamic load, at most
+    max_motor_torque (6.5 N m), through a full-throttle spin-up from rest, a cut to idle and a
+    climb; and a throttle the torque cannot hold settles where the load is the limit."""
+    from plant.components.rotor import motor_lag, motor_shaft_torque, rotor_flow
+    from plant.params import P_TMAX, P_WMAX
+
+    v = PARAMS.vector
+    tmax = v[P_TMAX]
+    assert tmax == PARAMS["rotor.max_motor_torque"] == 6.5
+    dt = 1e-3
+    omega, peak, low = 0.0, 0.0, 0.0
+    for k in range(6000):
+        throttle = 1.0 if k < 3000 else 0.0
+        q = rotor_flow(omega, 3.0, v)[2]
+        od = motor_lag(omega, throttle, q, v)
+        shaft = motor_shaft_torque(od, q, v)
+        peak, low = max(peak, shaft), min(low, shaft)
+        omega += od * dt
+        if k == 2999:
+            q_full = rotor_flow(omega, 3.0, v)[2]
+            omega_full = omega
+    assert peak == pytest.approx(tmax, rel=1e-12)  # the spin-up is torque limited ...
+    assert low >= -tmax - 1e-12
+    # ... and full throttle (400 rad/s) is out of reach: the speed settles where the load
+    # takes all the motor's torque
+    assert omega_full < 0.8 * v[P_WMAX]
+    assert q_full == pytest.approx(tmax, rel=0.01)
+    # in hover the motor carries the load only
+    tr = trim(PARAMS)
+    q = rotor_flow(tr.x[13], 0.0, v)[2]
+    assert motor_lag(tr.x[13], tr.u[0], q, v) == pytest.approx(0.0, abs=1e-9)
+    assert 0.0 < q < tmax
+
+
 def test_vane_deflection_gives_moment_of_its_own_axis_and_stalls():
     tr = trim(PARAMS)
     base = derivative(tr.x, tr.u, tr.wind_ned, PARAMS.vector)

@@ -13,6 +13,23 @@ Momentum theory with a duct whose exit area is sigma times the disc area (exit v
 
 (total thrust, rotor plus duct; in hover with sigma = 1 the rotor carries half). Equating the two
 gives a quadratic in s, solved in closed form (signed squares keep it monotonic, so one root).
+
+Rotor torque: profile drag (eq. 16) plus the induced torque. Blade element theory at small inflow
+angles gives the induced torque T_r s / omega = kb (2/3 omega R theta_75 - s) s, whose -kb s^2
+part is the lift slope applied to the inflow angle s / (omega r): it does not vanish as
+omega -> 0, where the inflow angle reaches 90 deg and the blades are stalled. A stopped blade
+in the axial flow s is a flat plate at 90 deg - theta_75 to the flow: normal force coefficient
+2 cos^2 theta_75 (the flat plate of the vanes, plant/components/vanes.py), whose share in the
+disc plane turns the rotor as a windmill,
+
+    Q_stopped = -1/2 N rho c R^2 s |s| cos^2(theta_75) sin(theta_75),
+
+zero for flat blades. The two are blended by the inflow angle phi at 3/4 radius,
+cos^2 phi = U_T^2 / (U_T^2 + s^2) with U_T = 3/4 omega R: smooth in omega and s, the small-angle
+torque in hover (phi about 9 deg there) and the flat plate's at omega = 0.
+
+Motor: the shaft torque J_r d(omega)/dt + Q, which the motor delivers, is limited to
++-``max_motor_torque``; within it the rotor speed follows the throttle with a first-order lag.
 """
 
 import math
@@ -69,9 +86,18 @@ def rotor_flow(omega, v_climb, p):
         s = 2.0 * c / disc
     thrust_rotor = kb * omega * ((2.0 / 3.0) * omega * radius * p[P_THETA] - s)
     thrust = rho * area * s * (s / sigma - v_climb)
-    # induced torque T_r s / omega (written without the division) + profile torque (eq. 16)
-    induced = kb * ((2.0 / 3.0) * omega * radius * p[P_THETA] - s) * s
     r2 = radius * radius
+    # induced torque: small inflow angles (T_r s / omega, written without the division) blended
+    # into the stopped, stalled blade's flat-plate torque by the inflow angle at 3/4 radius
+    small_angle = kb * ((2.0 / 3.0) * omega * radius * p[P_THETA] - s) * s
+    theta = p[P_THETA]
+    ct = math.cos(theta)
+    stopped = -0.5 * p[P_NB] * rho * p[P_CHORD] * r2 * s * abs(s) * ct * ct * math.sin(theta)
+    ut = 0.75 * omega * radius
+    ut2 = ut * ut
+    den = ut2 + s * s
+    attached = ut2 / den if den > 0.0 else 1.0  # cos^2 of the inflow angle
+    induced = attached * small_angle + (1.0 - attached) * stopped
     profile = 0.125 * p[P_NB] * rho * p[P_CHORD] * p[P_CD0] * omega * abs(omega) * r2 * r2
     return s, thrust, induced + profile, thrust_rotor
 
@@ -87,9 +113,29 @@ def rotor_reaction_torque(torque, p):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def motor_lag(omega, throttle, p):
-    """Rotor acceleration (rad/s^2): first-order engine/rotor lag to the throttle 0..1, limited
-    by the motor's torque over the rotor inertia (a power-limited spin-up)."""
+def motor_lag(omega, throttle, torque, p):
+    """Rotor acceleration (rad/s^2): first-order engine/rotor lag to the throttle 0..1, within
+    what the motor's shaft torque allows.
+
+    Parameters
+    ----------
+    omega : rotor speed (rad/s)
+    throttle : command 0..1 (clipped)
+    torque : aerodynamic torque on the rotor, against its spin (N m), from :func:`rotor_flow`
+    p : packed parameters
+
+    The motor delivers the shaft torque J_r d(omega)/dt + torque (inertia times spin-up plus
+    the aerodynamic load), bounded by +-``max_motor_torque``.
+    """
     t = min(1.0, max(0.0, throttle))
-    lim = p[P_TMAX] / p[P_JR]
-    return min(lim, max(-lim, (t * p[P_WMAX] - omega) / p[P_TAU_M]))
+    jr = p[P_JR]
+    tmax = p[P_TMAX]
+    hi = (tmax - torque) / jr
+    lo = (-tmax - torque) / jr
+    return min(hi, max(lo, (t * p[P_WMAX] - omega) / p[P_TAU_M]))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def motor_shaft_torque(omega_dot, torque, p):
+    """Torque the motor delivers to the rotor's shaft (N m): J_r d(omega)/dt + the load."""
+    return p[P_JR] * omega_dot + torque
