@@ -19,10 +19,13 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ground_station import takeoff as tk
-from hil.autopilot.mission import GLOBAL_FRAMES, WireItem, check_item, command_name
-from plant.geodesy import Home
+
+if TYPE_CHECKING:  # imported where used: they pull in numpy, scipy and numba (seconds)
+    from hil.autopilot.mission import WireItem
+    from plant.geodesy import Home
 
 __all__ = ["EXIT_BAD_PLAN", "Plan", "PlanError", "add_cli", "fly_plan_async", "load_plan"]
 
@@ -58,6 +61,8 @@ def _number(value: object, where: str) -> float:
 
 
 def _item(raw: object, seq: int, where: str) -> WireItem:
+    from hil.autopilot.mission import GLOBAL_FRAMES, WireItem, command_name
+
     if not isinstance(raw, dict):
         raise PlanError(f"{where}: not an object")
     kind = raw.get("type", "SimpleItem")
@@ -106,6 +111,9 @@ def load_plan(path: str | Path) -> Plan:
         If the file is missing, not JSON, not a plan, or an item cannot be flown by the saucer
         (the message names the item: its number in the plan, from 1, and its command).
     """
+    from hil.autopilot.mission import check_item
+    from plant.geodesy import Home
+
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
@@ -140,6 +148,8 @@ def load_plan(path: str | Path) -> Plan:
 
 def describe(item: WireItem) -> str:
     """One line for an item: what it is and where."""
+    from hil.autopilot.mission import GLOBAL_FRAMES, command_name
+
     name = NAV_NAMES.get(item.command, command_name(item.command).lower())
     if item.command == 178:
         return f"{name} {item.param2:g} m/s"
@@ -177,7 +187,7 @@ async def fly_plan_async(
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     say = say or tk.Progress()
-    sdk = None
+    sdk = watch = None
     texts: list[str] = []
     listener = None
     try:
@@ -185,6 +195,8 @@ async def fly_plan_async(
         action, telemetry = ActionAsync(system), TelemetryAsync(system)
         mission = MissionRawAsync(system)
         listener = asyncio.create_task(_status_texts(telemetry, texts))
+        watch = tk.VehicleWatch(telemetry)
+        await watch.first(timeout, say)
         await tk._wait_healthy(telemetry, timeout, say)
         raw = [MissionItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1,
                            i.param2, i.param3, i.param4, i.x, i.y, i.z, 0)
@@ -197,7 +209,7 @@ async def fly_plan_async(
             raise tk.StepError(f"upload refused ({err.result.name}){_reason(texts)}",
                                tk.EXIT_DENIED) from err  # fmt: skip
         say("upload: accepted")
-        if not await telemetry.armed():
+        if not watch.after("armed", -math.inf):
             await tk._action("arm", action.arm(), say)
         say("start mission...")
         try:
@@ -207,7 +219,7 @@ async def fly_plan_async(
             raise tk.StepError(f"start refused ({err.result.name}){_reason(texts)}",
                                tk.EXIT_DENIED) from err  # fmt: skip
         say("start mission: accepted")
-        await _follow(plan, mission, telemetry, mission_timeout, say)
+        await _follow(plan, mission, watch, time.monotonic(), mission_timeout, say)
         return tk.EXIT_OK
     except tk.StepError as err:
         say(f"error: {err}")
@@ -215,12 +227,16 @@ async def fly_plan_async(
     finally:
         if listener is not None:
             listener.cancel()
+        if watch is not None:
+            await watch.close()
         if sdk is not None:
             sdk.destroy()
 
 
-async def _follow(plan: Plan, mission, telemetry, timeout: float, say: tk.Progress) -> None:
-    """Report items as the progress passes them; return once landed and disarmed."""
+async def _follow(plan: Plan, mission, watch: tk.VehicleWatch, t_start: float, timeout: float,
+                  say: tk.Progress) -> None:
+    """Report items as the progress passes them; return once landed and disarmed, judged on
+    the landed and armed states that arrived after the start's ACK at ``t_start``."""
     total = len(plan.items)
     deadline = time.monotonic() + timeout
     done = 0
@@ -233,12 +249,12 @@ async def _follow(plan: Plan, mission, telemetry, timeout: float, say: tk.Progre
         if done >= total and finished_at is None:
             finished_at = time.monotonic()
             say("mission finished")
-        armed = await telemetry.armed()
-        in_air = await telemetry.in_air()
-        if done >= total and not armed and not in_air:
+        down = (watch.after("landed", t_start) == tk.ON_GROUND
+                and watch.after("armed", t_start) is False)
+        if done >= total and down:
             say("landed and disarmed")
             return
-        if done > 0 and done < total and not armed and not in_air:
+        if 0 < done < total and down:
             raise tk.StepError(f"vehicle disarmed on the ground after item {done} of {total}",
                                tk.EXIT_FAILED)  # fmt: skip
         await asyncio.sleep(0.1)

@@ -154,98 +154,224 @@ async def _wait_healthy(telemetry, timeout: float, say: Progress) -> None:
     raise StepError(f"health checks not OK after {timeout:g} s: {failing}", EXIT_NOT_HEALTHY)
 
 
-async def _follow_altitude(telemetry, target: float, timeout: float, say: Progress) -> float:
-    """Print the relative altitude until within 5 % (or 0.2 m) of ``target``; return it."""
-    tolerance = max(0.2, 0.05 * target)
-    deadline = time.monotonic() + timeout
-    last_print = 0.0
-    altitude = math.nan
-    gen = telemetry.subscribe_position()
-    try:
+# MAVSDK LandedState values (mavsdk.plugins.telemetry.LandedState), by name to keep the import
+# of the native binding inside the commands.
+_LANDED_WORDS = {0: "landed state unknown", 1: "on the ground", 2: "in the air",
+                 3: "taking off", 4: "landing"}
+ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 1, 2, 3, 4
+
+
+@dataclass
+class Update:
+    """One telemetry update: its value and when it arrived (``time.monotonic()``, s)."""
+
+    value: object
+    at: float
+
+
+class VehicleWatch:
+    """Armed state, landed state and position as MAVSDK's subscriptions deliver them.
+
+    MAVSDK's ``armed()``, ``in_air()``, ``landed_state()`` and ``position()`` return defaults
+    (disarmed, on the ground, NaN) until the first message that carries them arrives, and a
+    value read right after a command may predate it. So the commands here judge the vehicle
+    only on updates that arrived: :meth:`first` waits for the first armed (HEARTBEAT) and
+    landed-state (EXTENDED_SYS_STATE) updates, and :meth:`after` gives a value only if it
+    arrived after a given time (the command's acknowledgement).
+    """
+
+    def __init__(self, telemetry) -> None:
+        self.latest: dict[str, Update] = {}
+        self._changed = asyncio.Event()
+        subscriptions = {"armed": telemetry.subscribe_armed(),
+                         "landed": telemetry.subscribe_landed_state(),
+                         "position": telemetry.subscribe_position()}
+        self._tasks = [asyncio.create_task(self._follow(name, gen))
+                       for name, gen in subscriptions.items()]
+
+    async def _follow(self, name: str, gen) -> None:
+        try:
+            async for value in gen:
+                if name == "landed":
+                    value = int(value.value)
+                self.latest[name] = Update(value, time.monotonic())
+                self._changed.set()
+        finally:
+            await gen.aclose()
+
+    async def close(self) -> None:
+        """Stop the subscriptions."""
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+
+    def after(self, name: str, t0: float):
+        """The latest ``armed``, ``landed`` (a LandedState number) or ``position`` if it
+        arrived after ``t0`` (``time.monotonic()``), else None."""
+        update = self.latest.get(name)
+        return update.value if update is not None and update.at > t0 else None
+
+    def altitude(self, t0: float = -math.inf) -> float:
+        """Relative altitude (m) of the latest position that arrived after ``t0``, else NaN."""
+        position = self.after("position", t0)
+        return math.nan if position is None else position.relative_altitude_m
+
+    def describe(self, t0: float = -math.inf) -> str:
+        """The vehicle in words, from the updates that arrived after ``t0``."""
+        armed, landed = self.after("armed", t0), self.after("landed", t0)
+        altitude = self.altitude(t0)
+        words = [f"altitude {altitude:5.2f} m" if math.isfinite(altitude) else "altitude ?",
+                 "armed ?" if armed is None else ("armed" if armed else "disarmed"),
+                 "landed state ?" if landed is None else _LANDED_WORDS.get(landed, str(landed))]
+        return ", ".join(words)
+
+    async def until(self, ready: Callable[[], object], timeout: float,
+                    say: Progress | None = None, t0: float = -math.inf):
+        """Wait until ``ready()`` is true on the updates (printing :meth:`describe` every
+        0.5 s if ``say``); return its value, or None after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        last_print = -math.inf
         while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                break
-            try:
-                position = await asyncio.wait_for(gen.__anext__(), remaining)
-            except TimeoutError:
-                break
-            altitude = position.relative_altitude_m
+            value = ready()
             now = time.monotonic()
-            if now - last_print >= 0.5:
-                say(f"altitude {altitude:5.2f} m of {target:g} m")
+            if say is not None and now - last_print >= 0.5 and not value:
+                say(self.describe(t0))
                 last_print = now
-            if math.isfinite(altitude) and altitude >= target - tolerance:
-                say(f"altitude {altitude:.2f} m reached")
-                return altitude
-    finally:
-        await gen.aclose()
-    raise StepError(
-        f"take-off accepted but altitude {target:g} m not reached within {timeout:g} s "
-        f"(last {altitude:.2f} m)",
-        EXIT_TIMEOUT,
-    )
+            if value:
+                return value
+            remaining = deadline - now
+            if remaining <= 0:
+                return None
+            self._changed.clear()
+            try:
+                await asyncio.wait_for(self._changed.wait(), min(remaining, 0.5))
+            except TimeoutError:
+                pass
+
+    async def first(self, timeout: float, say: Progress) -> None:
+        """Wait for the first armed and landed-state updates; StepError if they do not come."""
+        got = await self.until(lambda: "armed" in self.latest and "landed" in self.latest,
+                               timeout)
+        if not got:
+            missing = [what for name, what in (("armed", "armed state (HEARTBEAT)"),
+                                               ("landed", "landed state (EXTENDED_SYS_STATE)"))
+                       if name not in self.latest]
+            raise StepError(f"no {' or '.join(missing)} from the autopilot within "
+                            f"{timeout:g} s", EXIT_NO_AUTOPILOT)
+        say(f"vehicle: {self.describe()}")
+
+
+def _in_air(landed: object) -> bool:
+    return landed in (IN_AIR, TAKING_OFF, LANDING)
+
+
+async def _follow_takeoff(watch: VehicleWatch, target: float, t_ack: float, timeout: float,
+                          say: Progress) -> float:
+    """Wait until the updates after the take-off's ACK show the vehicle in the air within 5 %
+    (or 0.2 m) of ``target`` m; return the altitude."""
+    tolerance = max(0.2, 0.05 * target)
+
+    def reached():
+        if watch.after("armed", t_ack) is False:
+            raise StepError("the vehicle disarmed during the take-off", EXIT_FAILED)
+        altitude = watch.altitude(t_ack)
+        if watch.after("landed", t_ack) in (IN_AIR, TAKING_OFF) and altitude >= target - tolerance:
+            return altitude
+        return None
+
+    altitude = await watch.until(reached, timeout, say, t_ack)
+    if altitude is None:
+        raise StepError(f"take-off accepted but altitude {target:g} m not reached within "
+                        f"{timeout:g} s ({watch.describe(t_ack)})", EXIT_TIMEOUT)
+    say(f"altitude {altitude:.2f} m reached")
+    return altitude
 
 
 async def takeoff_async(
     altitude: float, *, url: str = DEFAULT_URL, timeout: float = 30.0, say: Progress | None = None
 ) -> int:
-    """Take off to ``altitude`` m; return the exit code (see ``EXIT_*``)."""
+    """Take off to ``altitude`` m; return the exit code (see ``EXIT_*``).
+
+    The vehicle's state is judged only on telemetry that arrived (see :class:`VehicleWatch`):
+    a vehicle already in the air is refused, the arm counts once a heartbeat after its ACK
+    says armed, and the altitude is reached once positions and the landed state that came
+    after the take-off's ACK say so."""
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     say = say or Progress()
-    sdk = None
+    sdk = watch = None
     try:
         sdk, system = await _connect(url, timeout, say)
         action, telemetry = ActionAsync(system), TelemetryAsync(system)
+        watch = VehicleWatch(telemetry)
+        await watch.first(timeout, say)
+        if _in_air(watch.after("landed", -math.inf)):
+            raise StepError(f"the vehicle is already in the air ({watch.describe()})",
+                            EXIT_DENIED)
         await _wait_healthy(telemetry, timeout, say)
         await _action(
             f"set take-off altitude {altitude:g} m", action.set_takeoff_altitude(altitude), say
         )
         await _action("arm", action.arm(), say)
+        t_arm = time.monotonic()
+        if not await watch.until(lambda: watch.after("armed", t_arm), timeout):
+            raise StepError(f"arm accepted but the vehicle did not report armed within "
+                            f"{timeout:g} s", EXIT_TIMEOUT)
         await _action("take off", action.takeoff(), say)
-        await _follow_altitude(telemetry, altitude, timeout, say)
+        await _follow_takeoff(watch, altitude, time.monotonic(), timeout, say)
         return EXIT_OK
     except StepError as err:
         say(f"error: {err}")
         return err.exit_code
     finally:
+        if watch is not None:
+            await watch.close()
         if sdk is not None:
             sdk.destroy()
+
+
+async def wait_landed(watch: VehicleWatch, t_ack: float, timeout: float,
+                      say: Progress) -> bool:
+    """Wait until the landed state and the armed state that arrived after ``t_ack`` are on the
+    ground and disarmed; False after ``timeout`` s."""
+    return bool(await watch.until(
+        lambda: watch.after("landed", t_ack) == ON_GROUND and watch.after("armed", t_ack) is False,
+        timeout, say, t_ack))
 
 
 async def land_async(
     *, url: str = DEFAULT_URL, timeout: float = 60.0, say: Progress | None = None
 ) -> int:
-    """Land where the vehicle is and wait until it reports on the ground and disarmed."""
+    """Land where the vehicle is and wait until it reports on the ground and disarmed.
+
+    "Landed" is reported only on a landed state ON_GROUND and a disarmed heartbeat that both
+    arrived after the land command's ACK (see :class:`VehicleWatch`)."""
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     say = say or Progress()
-    sdk = None
+    sdk = watch = None
     try:
         sdk, system = await _connect(url, timeout, say)
         action, telemetry = ActionAsync(system), TelemetryAsync(system)
+        watch = VehicleWatch(telemetry)
+        await watch.first(timeout, say)
+        if watch.after("landed", -math.inf) == ON_GROUND and not watch.after("armed", -math.inf):
+            say("already on the ground and disarmed: nothing to land")
+            return EXIT_OK
         await _action("land", action.land(), say)
-        deadline = time.monotonic() + timeout
-        last_print = 0.0
-        while time.monotonic() < deadline:
-            position = await telemetry.position()
-            armed = await telemetry.armed()
-            in_air = await telemetry.in_air()
-            if time.monotonic() - last_print >= 0.5:
-                say(f"altitude {position.relative_altitude_m:5.2f} m, armed {armed}")
-                last_print = time.monotonic()
-            if not in_air and not armed:
-                say("landed and disarmed")
-                return EXIT_OK
-            await asyncio.sleep(0.2)
-        raise StepError(f"not landed and disarmed within {timeout:g} s", EXIT_TIMEOUT)
+        if not await wait_landed(watch, time.monotonic(), timeout, say):
+            raise StepError(f"not landed and disarmed within {timeout:g} s "
+                            f"({watch.describe()})", EXIT_TIMEOUT)
+        say(f"landed and disarmed ({watch.describe()})")
+        return EXIT_OK
     except StepError as err:
         say(f"error: {err}")
         return err.exit_code
     finally:
+        if watch is not None:
+            await watch.close()
         if sdk is not None:
             sdk.destroy()
 
