@@ -22,6 +22,7 @@ DEFAULT_MONITOR_URL = "udpin:127.0.0.1:14550"
 DEFAULT_OUT = "runs/latest"
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+RRD_FLUSH_S = 0.25  # the .rrd is handed to the OS this often (as the .tlog: TlogWriter)
 
 
 def has_display() -> bool:
@@ -92,6 +93,7 @@ def _link_corrupt(counters: dict[str, int]) -> int:
 def monitor(args: argparse.Namespace) -> int:
     """Receive, log and display until ``--duration`` s pass or SIGINT/SIGTERM."""
     from ground_station.rerun_view import TelemetryMapper, open_recording
+    from ground_station.rrd_guard import RrdGuard
     from ground_station.tlog import SeriesBuilder, TlogWriter
     from hil.link import Link, LinkError, listen_url, read_signing_key
     from hil.wire import mavlink2
@@ -123,6 +125,7 @@ def monitor(args: argparse.Namespace) -> int:
     writer = TlogWriter(tlog_path)
     procs, urls = _viewer_sinks(args, out / "rerun-viewer.log")
     rec = open_recording(rrd=rrd_path, grpc_urls=urls)
+    guard = RrdGuard(rrd_path)  # completes the .rrd if this process is killed
     mapper = TelemetryMapper(rec)
     live = SeriesBuilder()  # the live figures, from the same arrays a replay builds
     print(f"listening on {args.connect}; logging to {tlog_path}, {rrd_path}", file=sys.stderr)
@@ -131,6 +134,7 @@ def monitor(args: argparse.Namespace) -> int:
         mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
     )
     last_heartbeat_sent = 0.0
+    last_rrd_flush = time.monotonic()
     try:
         while not stop.requested and (deadline is None or time.monotonic() < deadline):
             msgs = link.poll(timeout=0.1)  # never raises on network input
@@ -145,6 +149,9 @@ def monitor(args: argparse.Namespace) -> int:
             mapper.link_corrupt = _link_corrupt(link.counters())
             writer.poll()
             mapper.tick(now)
+            if time.monotonic() - last_rrd_flush >= RRD_FLUSH_S:
+                last_rrd_flush = time.monotonic()
+                rec.flush(timeout_sec=0.05)  # to the file: what a killed station leaves
             if now - last_heartbeat_sent >= 1.0 and not args.quiet_link and link.peer:
                 last_heartbeat_sent = now  # a GCS heartbeat, as QGroundControl sends
                 link.send(heartbeat)
@@ -152,6 +159,7 @@ def monitor(args: argparse.Namespace) -> int:
         writer.close()
         rec.flush()
         rec.disconnect()
+        guard.closed()
         counters = link.counters()
         link.close()
         _close_viewers(procs, args, stop)
@@ -181,6 +189,7 @@ def _write_live_summary(live, path: Path, gust_time: float) -> None:
 def replay(args: argparse.Namespace) -> int:
     """Show a ``.tlog`` through the same mapping as the live monitor."""
     from ground_station.rerun_view import TelemetryMapper, open_recording
+    from ground_station.rrd_guard import RrdGuard
     from ground_station.tlog import TlogContents, decode_frame, iter_records, new_parser
 
     tlog = Path(args.tlog)
@@ -191,6 +200,7 @@ def replay(args: argparse.Namespace) -> int:
     stop = _Stop()
     procs, urls = _viewer_sinks(args, rrd_path.with_suffix(".viewer.log"))
     rec = open_recording(rrd=rrd_path, grpc_urls=urls)
+    guard = RrdGuard(rrd_path)
     mapper = TelemetryMapper(rec)
     parser = new_parser()
     contents = TlogContents()
@@ -213,6 +223,7 @@ def replay(args: argparse.Namespace) -> int:
     finally:
         rec.flush()
         rec.disconnect()
+        guard.closed()
         _close_viewers(procs, args, stop)
     note = f", {contents.trailing_bytes} trailing bytes ignored" if contents.trailing_bytes else ""
     print(

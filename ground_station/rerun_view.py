@@ -161,8 +161,8 @@ def open_recording(
     Parameters
     ----------
     rrd : str or Path, optional
-        ``.rrd`` file to save to (finalized by ``rec.disconnect()``; a killed station leaves a
-        file without footer that ``RrdReader(...).stream()`` still reads).
+        ``.rrd`` file to save to (finalized, with its footer, by ``rec.disconnect()``; for a
+        station that may be killed first, see :mod:`ground_station.rrd_guard`).
     grpc_urls : sequence of str
         Viewers or servers to stream to, e.g. ``rerun+http://127.0.0.1:9876/proxy``
         (see :func:`spawn_viewer`, :func:`serve_web_viewer`).

@@ -199,12 +199,43 @@ def test_tlog_writer_flushes_without_close(tmp_path):
 # --- monitor, SIGKILL, replay ----------------------------------------------------------------
 
 
-def test_station_killed_with_sigkill_keeps_all_but_the_last_second(tmp_path):
+def children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux /proc)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found += [int(c) for c in (task / "children").read_text().split()]
+    return found
+
+
+def wait_gone(pid: int, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while Path(f"/proc/{pid}").exists() and time.monotonic() < deadline:
+        try:
+            if Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z"):
+                return True  # exited, waiting for its parent (init) to reap it
+        except (OSError, IndexError):
+            return True
+        time.sleep(0.05)
+    return not Path(f"/proc/{pid}").exists()
+
+
+def rrd_verify(path: Path) -> subprocess.CompletedProcess:
+    from ground_station.rerun_view import rerun_cli
+
+    return subprocess.run([rerun_cli(), "rrd", "verify", str(path)], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_station_killed_with_sigkill_leaves_a_verified_rrd_and_the_tlog(tmp_path):
+    """SIGKILL mid-stream: the .tlog keeps all but the last 0.5 s, and the .rrd (completed by
+    the station's guard, ground_station.rrd_guard) passes ``rerun rrd verify``."""
     port = free_udp_port()
     proc = start_monitor(port, tmp_path)
     sender = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1)
     sent_at = []
     try:
+        guards = children(proc.pid)
+        assert guards, "the monitor started no .rrd guard"
         for i in range(200):  # 2 s at 100 Hz
             sender.mav.attitude_send(i * 10, 0.01, 0.02, 0.03, 0, 0, 0)
             sent_at.append(time.monotonic())
@@ -220,9 +251,33 @@ def test_station_killed_with_sigkill_keeps_all_but_the_last_second(tmp_path):
         proc.stderr.close()
     got = [m.time_boot_ms // 10 for _, m in read_messages(tmp_path / "flight.tlog")]
     assert got == list(range(len(got))), "messages missing or out of order before the end"
-    needed = sum(1 for t in sent_at if t < killed_at - 1.0)
-    print(f"kept {len(got)} of {len(sent_at)} messages, needed {needed}")
+    needed = sum(1 for t in sent_at if t < killed_at - 0.5)
+    print(f"tlog kept {len(got)} of {len(sent_at)} messages, needed {needed}")
     assert len(got) >= needed, f"kept {len(got)} of {len(sent_at)}, needed {needed}"
+    for pid in guards:
+        assert wait_gone(pid, 60), "the .rrd guard did not finish"
+    res = rrd_verify(tmp_path / "flight.rrd")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert ENTITIES <= rrd_entities(tmp_path / "flight.rrd")
+    assert not list(tmp_path.glob(".flight.rrd.*")), "the guard left its work folder"
+
+
+def test_stopped_station_rrd_verifies_and_its_guard_leaves_it_alone(tmp_path):
+    port = free_udp_port()
+    proc = start_monitor(port, tmp_path)
+    guards = children(proc.pid)
+    sender = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1)
+    for i in range(50):
+        sender.mav.attitude_send(i * 10, 0.01, 0.02, 0.03, 0, 0, 0)
+        time.sleep(0.01)
+    sender.close()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "rrd guard" not in err
+    assert all(not Path(f"/proc/{pid}").exists() or wait_gone(pid, 5) for pid in guards)
+    res = rrd_verify(tmp_path / "flight.rrd")
+    assert res.returncode == 0, res.stdout + res.stderr
 
 
 def test_monitor_serves_on_loopback_then_replay_produce_rrd_with_attitude(tmp_path):
