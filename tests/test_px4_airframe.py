@@ -259,30 +259,43 @@ def px4_effectiveness(p: dict[str, float]) -> tuple[np.ndarray, int]:
     return np.column_stack(cols), n_rot
 
 
+class Px4Allocator:
+    """PX4's control allocator and output functions for the Custom geometry of ``p``."""
+
+    def __init__(self, p: dict[str, float]) -> None:
+        b, self.n_rot = px4_effectiveness(p)
+        mix = np.linalg.pinv(b)
+        # ControlAllocationPseudoInverse: roll/pitch/yaw scale 1 without normalize_rpy (Custom);
+        # thrust columns divided by the mean norm of the non-zero thrust rows
+        norms = np.linalg.norm(mix[:, 3:6], axis=1)
+        mix[:, 3:6] /= norms.sum() / np.count_nonzero(norms > 1e-7)
+        mix[np.abs(mix) < 1e-3] = 0.0
+        self.mix = mix
+        n_cs = b.shape[1] - self.n_rot
+        self.trim = np.r_[np.zeros(self.n_rot), [p[f"CA_SV_CS{n}_TRIM"] for n in range(n_cs)]]
+        self.factor = p["THR_MDL_FAC"]
+        self.functions = [int(p.get(f"HIL_ACT_FUNC{ch}", 0)) for ch in range(1, 17)]
+
+    def controls(self, setpoint: np.ndarray) -> np.ndarray:
+        """HIL_ACTUATOR_CONTROLS controls[0..15] for a torque and thrust setpoint."""
+        act = self.trim + self.mix @ setpoint
+        motors = np.clip(act[:self.n_rot], 0.0, 1.0)
+        servos = np.clip(act[self.n_rot:], -1.0, 1.0)
+        f = self.factor
+        if f > 0:  # FunctionMotors: signal from rel_thrust = f s^2 + (1 - f) s
+            motors = (-(1 - f) + np.sqrt((1 - f) ** 2 + 4 * f * motors)) / (2 * f)
+        out = np.zeros(16)
+        for ch, fn in enumerate(self.functions):
+            if 101 <= fn <= 108:
+                out[ch] = motors[fn - 101]
+            elif 201 <= fn <= 208:
+                out[ch] = servos[fn - 201]
+        return out
+
+
 def px4_allocate(p: dict[str, float], setpoint: np.ndarray) -> np.ndarray:
     """HIL_ACTUATOR_CONTROLS controls[0..15] for a torque and thrust setpoint (PX4 units)."""
-    b, n_rot = px4_effectiveness(p)
-    mix = np.linalg.pinv(b)
-    # ControlAllocationPseudoInverse: roll/pitch/yaw scale 1 without normalize_rpy (Custom);
-    # thrust columns divided by the mean norm of the non-zero thrust rows
-    norms = np.linalg.norm(mix[:, 3:6], axis=1)
-    mix[:, 3:6] /= norms.sum() / np.count_nonzero(norms > 1e-7)
-    mix[np.abs(mix) < 1e-3] = 0.0
-    trim = np.r_[np.zeros(n_rot), [p[f"CA_SV_CS{n}_TRIM"] for n in range(b.shape[1] - n_rot)]]
-    act = trim + mix @ setpoint
-    motors = np.clip(act[:n_rot], 0.0, 1.0)
-    servos = np.clip(act[n_rot:], -1.0, 1.0)
-    f = p["THR_MDL_FAC"]
-    if f > 0:  # FunctionMotors: signal from rel_thrust = f s^2 + (1 - f) s
-        motors = (-(1 - f) + np.sqrt((1 - f) ** 2 + 4 * f * motors)) / (2 * f)
-    controls = np.zeros(16)
-    for ch in range(1, 17):
-        fn = int(p.get(f"HIL_ACT_FUNC{ch}", 0))
-        if 101 <= fn <= 108:
-            controls[ch - 1] = motors[fn - 101]
-        elif 201 <= fn <= 208:
-            controls[ch - 1] = servos[fn - 201]
-    return controls
+    return Px4Allocator(p).controls(setpoint)
 
 
 @pytest.fixture(scope="module")
@@ -401,3 +414,73 @@ def test_a_reversed_or_misplaced_surface_is_caught(plant_hover):
     swapped = {**p, "HIL_ACT_FUNC2": 202, "HIL_ACT_FUNC3": 201}
     m = moment @ (px4_allocate(swapped, roll) - px4_allocate(swapped, hover))[1:4]
     assert abs(m[0]) < 1e-9 and abs(m[1]) > 0.5
+
+
+# --- PX4's attitude and rate loops on the nonlinear plant ------------------------------------
+
+def _qmul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+class Px4AttitudeLoops:
+    """PX4's AttitudeControl (yaw weight 1: the full quaternion error, eq = 2 imag(q^-1 qd)
+    with qw >= 0, times MC_*_P, limited to MC_*RATE_MAX) and RateControl (K (P e + I int e),
+    the integrator scaled down for errors near 400 deg/s and limited to MC_*_INT_LIM)."""
+
+    def __init__(self, p: dict[str, float]) -> None:
+        rate = ("ROLLRATE", "PITCHRATE", "YAWRATE")
+        self.att_p = np.array([p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"]])
+        self.rate_max = np.radians([p[f"MC_{r}_MAX"] for r in rate])
+        k = np.array([p[f"MC_{r}_K"] for r in rate])
+        self.kp = k * np.array([p[f"MC_{r}_P"] for r in rate])
+        self.ki = k * np.array([p[f"MC_{r}_I"] for r in rate])
+        self.kd = k * np.array([p[f"MC_{r}_D"] for r in rate])
+        self.lim = np.array([p["MC_RR_INT_LIM"], p["MC_PR_INT_LIM"], p["MC_YR_INT_LIM"]])
+        self.integral = np.zeros(3)
+        self.last_rate = np.zeros(3)
+
+    def torque(self, q, q_sp, rates, dt):
+        qe = _qmul(np.r_[q[0], -q[1:]], q_sp)
+        eq = 2.0 * np.sign(qe[0] or 1.0) * qe[1:]
+        rate_sp = np.clip(eq * self.att_p, -self.rate_max, self.rate_max)
+        err = rate_sp - rates
+        accel = (rates - self.last_rate) / dt
+        self.last_rate = rates.copy()
+        out = self.kp * err + self.integral - self.kd * accel
+        i_factor = np.maximum(0.0, 1.0 - (err / np.radians(400.0)) ** 2)
+        self.integral = np.clip(self.integral + i_factor * self.ki * err * dt, -self.lim, self.lim)
+        return out
+
+
+def test_px4_loops_hold_the_nonlinear_plant_level(paper_params):
+    """PX4's loops with the files' gains and allocation, at PX4 SITL's 250 Hz, bring the
+    nonlinear saucer back from a 6 deg roll, -4 deg pitch and 15 deg yaw error at hover thrust."""
+    from plant.frames import euler_to_quat, quat_to_euler
+    from plant.sim import Simulator
+    from plant.trim import trim
+
+    p = _load(PARAMS_FILE)
+    tr = trim(paper_params, altitude=30.0)
+    x0 = tr.x.copy()
+    x0[6:10] = euler_to_quat(np.radians(6.0), np.radians(-4.0), np.radians(15.0))
+    sim = Simulator(paper_params, x0)
+    loops = Px4AttitudeLoops(p)
+    alloc = Px4Allocator(p)
+    q_sp = euler_to_quat(0.0, 0.0, 0.0)
+    thrust = -p["MPC_THR_HOVER"]
+    dt = 0.004
+    peak_rate = 0.0
+    for _ in range(int(10.0 / dt)):
+        x = sim.x
+        tau = loops.torque(x[6:10], q_sp, x[10:13].copy(), dt)
+        u = alloc.controls(np.r_[tau, 0.0, 0.0, thrust])[:4]
+        sim.step(u, 4)
+        peak_rate = max(peak_rate, float(np.max(np.abs(sim.x[10:12]))))
+    roll, pitch, yaw = np.degrees(quat_to_euler(sim.x[6:10]))
+    assert abs(roll) < 0.3 and abs(pitch) < 0.3 and abs(yaw) < 0.5
+    assert np.max(np.abs(sim.x[10:13])) < np.radians(0.2)
+    # the roll/pitch rate limit holds (with the overshoot of a 8 rad/s loop)
+    assert peak_rate < 1.3 * np.radians(p["MC_ROLLRATE_MAX"])
