@@ -15,48 +15,80 @@ client reconnects every ``reconnect_interval_s``, the server accepts the next cl
 Every frame is accounted for in :meth:`Link.counters`: accepted, or dropped as ``bad_crc``,
 ``malformed`` (truncated, bad header), ``unknown_id``, ``invalid`` (a field NaN/Inf/out of
 range, see :func:`hil.wire.validate`), ``wrong_sysid``, or, on a link with a signing key,
-``unsigned`` and ``bad_signature``. After a bad frame the parser re-scans from the byte after
-its start, so a truncated frame does not swallow the good frame behind it.
+``unsigned`` and ``bad_signature``.
+
+The parser is linear in its input whatever it is fed: it walks a receive buffer once, from
+one start byte (0xFD, 0xFE) to the next; after a bad frame it goes on from the byte after that
+frame's start (so a truncated frame does not swallow the good frame behind it) and never
+parses again what it rejected. Each byte is looked at by the start-byte search once and by the
+framing checks of at most one maximal frame's worth (280 bytes) of candidate starts before it.
+A poll parses for at most ``_PARSE_BUDGET_S`` and holds at most ``_RX_BACKLOG_MAX`` bytes
+unparsed (the rest waits in the kernel), so a flood delays the caller's loop by milliseconds,
+never stalls it.
+
+Partners. A ``udpout`` link sends to its configured address only. A ``udpin`` link sends to
+one partner, as PX4's receiver does: the sender of its first accepted frame, replaced only by a
+validly signed frame (on a signed link) or after the partner has been silent for
+``partner_timeout_s``. A ``tcpin`` server keeps its client while that client answers: a new
+client is refused (closed at once, counted as ``clients_refused``, logged once per client)
+unless ``allow_takeover``, or the client has been silent for ``client_timeout_s``.
+
+Writes never block: stream and serial frames wait in a bounded queue (``_TX_BUFFER_MAX``);
+a far end that stops reading for ``timeout_s`` is a lost link (logged, :attr:`Link.tx_stalled`,
+:meth:`Link.is_alive` false) and the queue is dropped (counted in ``tx_dropped``).
 
 MAVLink 2 signing (``signing_key``, 32 bytes): every frame sent is signed, and only frames with
 a valid signature and a fresh timestamp are used. The signature is checked before the replay
 timestamp of its stream is advanced (pymavlink advances it first, so a forged frame with a
-future timestamp would lock the real ground station out), and the timestamp is taken only when
-the frame is admitted, in stream order, so that the re-scan behind a bad frame does not make
-the good frames there replays of themselves. :func:`read_signing_key` reads a key
-file; the key is never logged.
+future timestamp would lock the real ground station out). The replay timestamps of every
+stream (link id, system, component) and the link's own timestamp are kept in a file beside the
+key (``signing_state``; by default ``<key file>.<link>.signing-state.json``), written
+atomically every ``_SIGNING_SAVE_S`` when they changed and at close, so a frame captured
+before a restart is refused after it. :func:`read_signing_key` reads a key file; the key is
+never logged.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
+import json
 import logging
 import math
 import os
+import re
 import select
 import socket
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"
+from fastcrc.crc16 import mcrf4xx  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from hil.codec import Codec, codec_for, decode_frames  # noqa: E402
 from hil.wire import mavlink2, validate  # noqa: E402
 
-__all__ = ["Link", "LinkError", "listen_url", "read_signing_key"]
+__all__ = ["Link", "LinkError", "SigningKey", "listen_url", "read_signing_key"]
 
 log = logging.getLogger(__name__)
 
 _MAGICS = (mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2)
-_PARSER_IDLE_LENGTH = mavlink2.HEADER_LEN_V1 + 2
+_MAGIC_RE = re.compile(b"[\xfd\xfe]")
+_MAVLINK_MAP = mavlink2.mavlink_map
+_CRC_EXTRA = {i: bytes([c.crc_extra]) for i, c in _MAVLINK_MAP.items()}
 _READ_SIZE = 65536
-_TX_BUFFER_MAX = 256 * 1024  # bytes queued on a stream socket before new frames are dropped
+_RX_BACKLOG_MAX = 2 * _READ_SIZE  # bytes read but not parsed before reading stops
+_PARSE_BUDGET_S = 0.002  # parsing per poll (s): a flood delays the caller by this, no more
+_TX_BUFFER_MAX = 256 * 1024  # bytes queued on a stream or serial port before frames are dropped
 _UDP_DATAGRAM_MAX = 1400  # bytes of frames in one corked UDP datagram (below Ethernet's MTU)
-_UDP_PEER_TIMEOUT_S = 30.0
+_PARTNER_TIMEOUT_S = 5.0  # udpin: silence after which another sender may become the partner
 _CONNECT_TIMEOUT_S = 2.0
-_ACCEPT_INTERVAL_S = 0.1  # tcpin with a client: how often to look for a replacing client
+_ACCEPT_INTERVAL_S = 0.01  # tcpin with a client, busy-polling: how often to look at the queue
+_LISTEN_BACKLOG = 16
+_SIGNING_SAVE_S = 0.5  # signing state written at most this often (s), and at close
 
 COUNTER_NAMES = (
     "rx_bytes",
@@ -72,9 +104,11 @@ COUNTER_NAMES = (
     "tx_frames",
     "tx_bytes",
     "tx_dropped",
+    "tx_stalls",
     "connects",
     "disconnects",
     "connect_failures",
+    "clients_refused",
 )
 
 
@@ -127,8 +161,22 @@ def listen_url(url: str, bind: str | None = None) -> str:
     return url
 
 
-def read_signing_key(path: str | os.PathLike) -> bytes:
+class SigningKey(bytes):
+    """A signing key read from a file: the key's bytes, and ``path``, where the :class:`Link`
+    using it keeps its replay state (beside the key). Its repr names a fingerprint, never
+    the key."""
+
+    path: str | None = None
+
+    def __repr__(self) -> str:
+        return f"SigningKey({key_fingerprint(bytes(self))}, path={self.path!r})"
+
+
+def read_signing_key(path: str | os.PathLike) -> SigningKey:
     """A MAVLink 2 signing key from a file: 32 raw bytes, or 64 hex digits (one line).
+
+    The result is a :class:`SigningKey` (bytes) that remembers ``path``, so that a link
+    using it keeps its replay timestamps beside the key file.
 
     Raises
     ------
@@ -152,12 +200,19 @@ def read_signing_key(path: str | os.PathLike) -> bytes:
     mode = os.stat(path).st_mode
     if mode & 0o077:
         log.warning("signing key file %s is readable by other users (chmod 600 it)", path)
-    return key
+    out = SigningKey(key)
+    out.path = os.fspath(path)
+    return out
 
 
 def key_fingerprint(key: bytes) -> str:
     """A short, non-reversible name of a key for log lines (first 8 hex of its SHA-256)."""
     return hashlib.sha256(b"saucer-hil key id" + key).hexdigest()[:8]
+
+
+def _state_path(key_path: str, url: str) -> Path:
+    """Where a link on ``url`` keeps the replay state of the key at ``key_path``."""
+    return Path(f"{key_path}.{re.sub(r'[^A-Za-z0-9.]+', '_', url)}.signing-state.json")
 
 
 def _is_loopback(host: str) -> bool:
@@ -195,6 +250,17 @@ class Link:
         unsigned (reason ``"unsigned"``) and badly signed (``"bad signature"``) messages.
     signing_key : bytes, optional
         32-byte MAVLink 2 signing key: sign every frame sent, use only validly signed frames.
+    signing_state : str or Path, optional
+        File of the replay timestamps (JSON, written atomically). Default: beside the key
+        file when ``signing_key`` is a :class:`SigningKey` read from one, else none (the
+        state then lives only as long as the link).
+    allow_takeover : bool
+        ``tcpin``: a new client replaces one that is connected and answering (default: it is
+        refused while the current one answers).
+    client_timeout_s : float, optional
+        ``tcpin``: silence (s) after which the client's place is free (default ``timeout_s``).
+    partner_timeout_s : float
+        ``udpin``: silence (s) of the partner after which another sender may take its place.
 
     Raises
     ------
@@ -220,6 +286,10 @@ class Link:
         name: str | None = None,
         on_invalid: Callable[[Any, str], None] | None = None,
         signing_key: bytes | None = None,
+        signing_state: str | os.PathLike | None = None,
+        allow_takeover: bool = False,
+        client_timeout_s: float | None = None,
+        partner_timeout_s: float = _PARTNER_TIMEOUT_S,
     ) -> None:
         self.url = _normalize_url(url)
         self.name = name or self.url
@@ -229,18 +299,33 @@ class Link:
         self.on_invalid = on_invalid
         self.timeout_s = timeout_s
         self.reconnect_interval_s = reconnect_interval_s
+        self.allow_takeover = allow_takeover
+        self.client_timeout_s = timeout_s if client_timeout_s is None else client_timeout_s
+        self.partner_timeout_s = partner_timeout_s
         self.mav = mavlink2.MAVLink(self, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
         self.signing = signing_key is not None
-        if signing_key is not None:
-            self._setup_signing(bytes(signing_key))
         self._counts = dict.fromkeys(COUNTER_NAMES, 0)
+        self._signing_state: Path | None = None
+        self._signing_dirty = False
+        self._signing_saved_at = -math.inf
+        if signing_key is not None:
+            if signing_state is None and getattr(signing_key, "path", None):
+                signing_state = _state_path(signing_key.path, self.url)
+            self._signing_state = Path(signing_state) if signing_state is not None else None
+            self._setup_signing(bytes(signing_key))
         self.drop_reasons: dict[str, str] = {}  # last reason seen per drop kind
         self._conn: Any = None
         self._kind = ""
         self._client: socket.socket | None = None  # tcpin: the accepted client
         self._udp_dest: tuple[str, int] | None = None  # udpout: where frames go
-        self._udp_peers: dict[tuple[str, int], float] = {}  # udpin: who spoke, when
+        self._partner: tuple[str, int] | None = None  # udpin: where frames go
+        self._partner_rx = -math.inf  # udpin: when the partner last sent an accepted frame
+        self._rx_addr: tuple[str, int] | None = None  # udp: sender of the bytes being parsed
+        self._rx = bytearray()  # bytes read, not parsed yet (an incomplete frame, a backlog)
+        self._rx_base = 0  # stream offset of _rx[0]
+        self._rx_pending = False  # the parse stopped at its time budget with bytes to go
+        self.parse_work = {"candidates": 0, "bytes_examined": 0}  # for the linearity test
         self._tx = bytearray()
         self._udp_batch = bytearray()  # corked UDP frames, sent as one datagram at flush
         self._udp_frames = 0
@@ -248,8 +333,12 @@ class Link:
         self._last_rx = -math.inf
         self._next_connect = 0.0
         self._next_accept = 0.0
+        self._accept_ready = False  # select saw the listening socket readable
+        self._client_since = -math.inf  # tcpin: when the current client connected
+        self._refusal_logged = False  # tcpin: a refusal was logged for the current client
+        self._tx_blocked_since: float | None = None  # queued bytes that could not be written
+        self.tx_stalled = False  # the far end stopped reading (a lost link)
         self._alive_logged = False
-        self._pos = 0  # stream offset of the next parser item, for bad-region accounting
         self._region: tuple[int, str] | None = None  # (end offset, kind) of a bad region
         self.peer: Any = None
         self._open(first=True)
@@ -269,13 +358,53 @@ class Link:
         sig.timestamp = max(0, int((time.time() - 1420070400) * 100_000))  # 10 us since 2015
         self.mav.check_signature = self._check_signature
         log.info("%s: MAVLink 2 signing on (key %s)", self.name, key_fingerprint(key))
+        if self._signing_state is not None:
+            self._load_signing_state(self._signing_state)
+
+    def _load_signing_state(self, path: Path) -> None:
+        """Take the replay timestamps a previous run kept (a missing file: a first run)."""
+        sig = self.mav.signing
+        try:
+            doc = json.loads(path.read_text())
+            streams = {(int(a), int(b), int(c)): int(t) for a, b, c, t in doc["streams"]}
+            timestamp = int(doc["timestamp"])
+        except FileNotFoundError:
+            return
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            log.error("%s: signing state %s unreadable (%s): starting without it, so frames "
+                      "captured before this start may be taken once", self.name, path, exc)
+            return
+        sig.stream_timestamps.update(streams)
+        sig.timestamp = max(sig.timestamp, timestamp + 1)
+        log.info("%s: signing state of %d stream(s) from %s", self.name, len(streams), path)
+
+    def save_signing_state(self) -> None:
+        """Write the replay timestamps to the state file (atomically: a temporary file in the
+        same folder, then a rename), if the link keeps one. Never raises: an unwritable file
+        is logged."""
+        path = self._signing_state
+        if path is None:
+            return
+        sig = self.mav.signing
+        doc = {"format": "saucer-hil-signing-state/1", "timestamp": sig.timestamp,
+               "streams": [[*k, t] for k, t in sorted(sig.stream_timestamps.items())]}
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as fh:
+                json.dump(doc, fh)
+            os.replace(tmp, path)
+        except OSError as exc:
+            log.error("%s: cannot write the signing state %s: %s", self.name, path, exc)
+            return
+        self._signing_dirty = False
+        self._signing_saved_at = time.monotonic()
 
     def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
-        """The signature alone (pymavlink's parser calls this; it must not change any state).
+        """The signature alone (pymavlink's ``decode`` calls this; it changes no state).
 
-        The replay timestamp is taken in :meth:`_fresh_timestamp`, when the frame is admitted:
-        after a bad frame the parser re-scans the bytes behind it and parses the frames there
-        a second time, and a timestamp taken on the first parse would refuse them as replays.
+        The replay timestamp is taken in :meth:`_fresh_timestamp`, when the frame is admitted
+        in stream order, after its system id is checked.
         """
         h = hashlib.sha256()
         h.update(self.mav.signing.secret_key)
@@ -297,6 +426,7 @@ class Link:
             return False  # a new stream from more than a minute ago
         sig.stream_timestamps[stream] = timestamp
         sig.timestamp = max(sig.timestamp, timestamp)
+        self._signing_dirty = True
         return True
 
     # ------------------------------------------------------------------ opening and closing
@@ -343,8 +473,12 @@ class Link:
             conn.port.setblocking(False)
         elif kind == "mavtcpin":
             self._kind = "tcpin"
+            conn.listen.listen(_LISTEN_BACKLOG)  # mavutil's backlog of 1 delays connects
         else:
             self._kind = "serial"
+            fd = conn.port.fd
+            if fd is not None:  # writes never block: a far end that stops reading is a lost link
+                fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) | os.O_NONBLOCK)
         if self._kind in ("tcp", "serial", "udpout", "udpin"):
             self._on_connect()
         log.info("%s: opened (%s)", self.name, self._kind)
@@ -352,11 +486,15 @@ class Link:
     def _on_connect(self) -> None:
         self._counts["connects"] += 1
         self._reset_parser()
+        self._tx.clear()
+        self._tx_blocked_since = None
+        self.tx_stalled = False
 
     def _on_disconnect(self, why: str) -> None:
         self._counts["disconnects"] += 1
         self._flush_parser_at_eof()
         self._tx.clear()
+        self._tx_blocked_since = None
         log.warning("%s: disconnected (%s)", self.name, why)
         if self._kind == "tcpin":
             if self._client is not None:
@@ -372,7 +510,9 @@ class Link:
         self._next_connect = time.monotonic() + self.reconnect_interval_s
 
     def close(self) -> None:
-        """Close the transport (idempotent)."""
+        """Close the transport (idempotent); the signing state is written first."""
+        if self._signing_dirty:
+            self.save_signing_state()
         if self._client is not None:
             self._client.close()
             self._client = None
@@ -410,8 +550,9 @@ class Link:
         return time.monotonic() - self._last_rx
 
     def is_alive(self) -> bool:
-        """True if connected and a valid message arrived within ``timeout_s``."""
-        return self.connected and self.silence_s() <= self.timeout_s
+        """True if connected, a valid message arrived within ``timeout_s`` and the far end
+        reads what is sent (not :attr:`tx_stalled`)."""
+        return self.connected and self.silence_s() <= self.timeout_s and not self.tx_stalled
 
     @property
     def connects(self) -> int:
@@ -479,45 +620,24 @@ class Link:
             self._udp_batch += buf
             self._udp_frames += 1
             return
-        try:
-            if kind in ("tcp", "tcpin"):
-                if len(self._tx) > _TX_BUFFER_MAX:
-                    self._counts["tx_dropped"] += 1
-                    return
-                self._tx += buf
-                if not self._corked:
-                    self._flush_tx()
-            else:
-                self._conn.port.write(bytes(buf))
-        except (BlockingIOError, InterruptedError):
+        # stream and serial: a bounded queue, written without blocking
+        if len(self._tx) > _TX_BUFFER_MAX:
             self._counts["tx_dropped"] += 1
             return
-        except OSError as exc:
-            self._counts["tx_dropped"] += 1
-            self._on_disconnect(f"write: {exc}")
-            return
-        except Exception as exc:  # noqa: BLE001 - pyserial raises its own exceptions
-            self._counts["tx_dropped"] += 1
-            self._on_disconnect(f"write: {exc}")
-            return
+        self._tx += buf
         self._counts["tx_frames"] += 1
         self._counts["tx_bytes"] += len(buf)
+        if not self._corked:
+            self._flush_tx()
 
     def _send_datagram(self, data: bytes | bytearray, frames: int) -> None:
         """One UDP datagram of ``frames`` whole frames to the peer(s); counted either way."""
         try:
-            if self._kind == "udpout":
-                self._conn.port.sendto(data, self._udp_dest)
-            else:
-                now = time.monotonic()
-                peers = [a for a, t in self._udp_peers.items() if now - t < _UDP_PEER_TIMEOUT_S]
-                if not peers and self._udp_peers:
-                    peers = [max(self._udp_peers, key=self._udp_peers.get)]
-                if not peers:
-                    self._counts["tx_dropped"] += frames
-                    return
-                for addr in peers:
-                    self._conn.port.sendto(data, addr)
+            dest = self._udp_dest if self._kind == "udpout" else self._partner
+            if dest is None:  # udpin before anyone spoke
+                self._counts["tx_dropped"] += frames
+                return
+            self._conn.port.sendto(data, dest)
         except OSError:  # incl. BlockingIOError: a full socket buffer drops, as UDP does
             self._counts["tx_dropped"] += frames
             return
@@ -534,7 +654,7 @@ class Link:
             else:
                 self._counts["tx_dropped"] += frames
 
-    def _stream_socket(self) -> socket.socket | None:
+    def _stream_socket(self) -> Any:
         if self._kind == "tcpin":
             return self._client
         if self._kind == "tcp" and self._conn is not None:
@@ -544,8 +664,8 @@ class Link:
     def cork(self) -> None:
         """Hold the frames sent until :meth:`flush`, so that a batch of messages (one sensor
         period, one turn of telemetry) leaves in one write: one stream write on TCP, datagrams
-        of up to ``_UDP_DATAGRAM_MAX`` bytes of whole frames on UDP. (Serial links write at
-        once.)"""
+        of up to ``_UDP_DATAGRAM_MAX`` bytes of whole frames on UDP, one write on a serial
+        port."""
         self._corked = True
 
     def flush(self) -> None:
@@ -556,19 +676,46 @@ class Link:
         self._flush_tx()
 
     def _flush_tx(self) -> None:
-        sock = self._stream_socket()
-        while self._tx and sock is not None:
+        """Write what the queue holds without blocking; note when the far end stops reading."""
+        if self._kind == "serial":
+            fd = self._conn.port.fd if self._conn is not None else None
+            send = None if fd is None else (lambda b: os.write(fd, b))
+        else:
+            sock = self._stream_socket()
+            send = None if sock is None else sock.send
+        while self._tx and send is not None:
             try:
-                sent = sock.send(self._tx)
+                sent = send(self._tx)
             except (BlockingIOError, InterruptedError):
-                return
+                break
             except OSError as exc:  # the peer reset or closed: a lost link, never a crash
                 self._counts["tx_dropped"] += 1
                 self._on_disconnect(f"write: {exc}")
                 return
             if sent <= 0:
-                return
+                break
             del self._tx[:sent]
+            if self.tx_stalled:
+                self.tx_stalled = False
+                log.warning("%s: the far end reads again", self.name)
+        if not self._tx:
+            self._tx_blocked_since = None
+        elif self._tx_blocked_since is None:
+            self._tx_blocked_since = time.monotonic()
+
+    def _check_stall(self, now: float) -> None:
+        """A queue that could not be written for ``timeout_s``: the far end stopped reading."""
+        since = self._tx_blocked_since
+        if since is None or now - since <= self.timeout_s:
+            return
+        if not self.tx_stalled:
+            self.tx_stalled = True
+            self._counts["tx_stalls"] += 1
+            log.warning("%s: link lost: the far end stopped reading (%d bytes unwritten for "
+                        "%.1f s); dropping what is queued", self.name, len(self._tx), now - since)
+        self._counts["tx_dropped"] += 1
+        self._tx.clear()
+        self._tx_blocked_since = now  # writes are tried again; the next stall is not logged
 
     # ------------------------------------------------------------------ receiving
 
@@ -579,7 +726,8 @@ class Link:
         answer is due within a few hundred microseconds; waking from ``select`` adds tens).
 
         Never raises on network input: bad frames are counted and dropped. Handles
-        reconnection (``tcp:``, serial) and new clients (``tcpin:``) on the way.
+        reconnection (``tcp:``, serial) and new clients (``tcpin:``) on the way. Returns at
+        most ``_PARSE_BUDGET_S`` after ``timeout`` however much arrives.
         """
         now = time.monotonic()
         deadline = now + max(0.0, timeout)
@@ -592,16 +740,19 @@ class Link:
             remaining = deadline - now
             if out or remaining <= 0:
                 return out
-            if now < spin_end:
+            if now < spin_end or self._rx_pending:
                 continue
             fds = self._wait_fds()
             if not fds:
                 time.sleep(min(remaining, 0.05))
                 continue
             try:
-                select.select(fds, [], [], remaining)
+                ready, _, _ = select.select(fds, [], [], remaining)
             except (OSError, ValueError):
                 time.sleep(min(remaining, 0.01))
+                continue
+            if self._kind == "tcpin" and self._conn is not None and self._conn.listen in ready:
+                self._accept_ready = True
 
     def _wait_fds(self) -> list[Any]:
         if self._conn is None:
@@ -617,16 +768,22 @@ class Link:
 
     def _maintain(self) -> None:
         now = time.monotonic()
+        if self._signing_dirty and now - self._signing_saved_at >= _SIGNING_SAVE_S:
+            self.save_signing_state()
         if self._conn is None:
             if now >= self._next_connect:
                 self._open()
             return
-        if self._kind == "tcpin" and (self._client is None or now >= self._next_accept):
-            # with a client, look for a replacing one ten times a second, not every poll
+        if self._kind == "tcpin" and (
+            self._client is None or self._accept_ready or now >= self._next_accept
+        ):
+            # with a client: when select saw a connection, or (busy-polling) every 10 ms
             self._next_accept = now + _ACCEPT_INTERVAL_S
+            self._accept_ready = False
             self._accept()
         if self._tx:
             self._flush_tx()
+            self._check_stall(now)
         alive = self.is_alive()
         if alive != self._alive_logged:
             self._alive_logged = alive
@@ -634,6 +791,21 @@ class Link:
                 log.info("%s: link up", self.name)
             elif self.connected:
                 log.warning("%s: link lost (silent %.1f s)", self.name, self.silence_s())
+
+    def _client_answering(self, now: float) -> bool:
+        """The current tcpin client is connected (no EOF waiting) and spoke recently."""
+        if now - max(self._last_rx, self._client_since) > self.client_timeout_s:
+            return False
+        try:
+            if self._client.recv(1, socket.MSG_PEEK) == b"":
+                self._on_disconnect("EOF")
+                return False
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError as exc:
+            self._on_disconnect(f"read: {exc}")
+            return False
+        return True
 
     def _accept(self) -> None:
         while True:
@@ -644,20 +816,44 @@ class Link:
             except OSError as exc:
                 log.error("%s: accept failed: %s", self.name, exc)
                 return
+            now = time.monotonic()
+            if self._client is not None and not self.allow_takeover and (
+                self._client_answering(now)
+            ):
+                self._counts["clients_refused"] += 1
+                if not self._refusal_logged:
+                    self._refusal_logged = True
+                    log.warning("%s: refused client %s: %s is connected and answering (a "
+                                "takeover needs --allow-takeover; further refusals counted)",
+                                self.name, addr, self.peer)
+                client.close()
+                continue
             if self._client is not None:
-                log.warning("%s: new client %s replaces %s", self.name, addr, self.peer)
+                log.warning("%s: new client %s replaces %s (%s)", self.name, addr, self.peer,
+                            "takeover allowed" if self.allow_takeover else
+                            f"silent {now - max(self._last_rx, self._client_since):.1f} s")
                 self._on_disconnect("replaced by a new client")
             client.setblocking(False)
             client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._client = client
+            self._client_since = now
+            self._refusal_logged = False
             self.peer = addr
             self._on_connect()
             log.info("%s: client %s connected", self.name, addr)
 
     def _read_available(self, out: list[Any]) -> None:
+        """Read and parse what arrived: at most ``_PARSE_BUDGET_S`` of parsing, reading only
+        while less than ``_RX_BACKLOG_MAX`` bytes wait to be parsed."""
         if not self.connected:
             return
+        deadline = time.monotonic() + _PARSE_BUDGET_S
+        if self._rx_pending:
+            self._parse(out, deadline)
         for _ in range(64):  # bounded, so a flood cannot starve the caller
+            if (self._rx_pending or len(self._rx) >= _RX_BACKLOG_MAX or not self.connected
+                    or time.monotonic() > deadline):
+                return  # the rest waits in the kernel's buffer (a stream's sender is held)
             try:
                 if self._kind in ("tcp", "tcpin"):
                     sock = self._stream_socket()
@@ -666,13 +862,12 @@ class Link:
                         self._on_disconnect("EOF")
                         return
                 elif self._kind in ("udpin", "udpout"):
-                    data, addr = self._conn.port.recvfrom(_READ_SIZE)
-                    self._note_udp_peer(addr)
+                    data, self._rx_addr = self._conn.port.recvfrom(_READ_SIZE)
                 else:
                     waiting = self._conn.port.in_waiting
                     if not waiting:
                         return
-                    data = self._conn.port.read(waiting)
+                    data = self._conn.port.read(min(waiting, _READ_SIZE))
             except (BlockingIOError, InterruptedError):
                 return
             except ConnectionRefusedError:  # ICMP from a udpout peer that is not listening
@@ -686,34 +881,46 @@ class Link:
             if not data:
                 return
             self._counts["rx_bytes"] += len(data)
-            self._feed(data, out)
+            self._feed(data, out, deadline)
             if len(data) < _READ_SIZE and self._kind in ("tcp", "tcpin"):
                 return  # the stream's buffer is drained (a second recv would only raise)
 
-    def _note_udp_peer(self, addr: tuple[str, int]) -> None:
-        self.peer = addr
-        if self._kind == "udpin":
-            self._udp_peers[addr] = time.monotonic()
-        elif addr != self._udp_dest:
-            # Answer the ground station on whatever address it sent from (as PX4 does).
-            log.info("%s: peer answers from %s, sending there", self.name, addr)
-            self._udp_dest = addr
+    def _note_sender(self) -> None:
+        """An accepted frame came from ``_rx_addr`` (UDP): latch or keep the partner."""
+        addr = self._rx_addr
+        if addr is None:
+            return
+        if self._kind != "udpin":
+            self.peer = addr  # who answers a udpout link; frames still go to its address
+            return
+        now = time.monotonic()
+        if addr == self._partner:
+            self._partner_rx = now
+            return
+        silent = now - self._partner_rx
+        if self._partner is None or self.signing or silent > self.partner_timeout_s:
+            # the first partner; on a signed link, a validly signed frame; or the partner is
+            # silent: the new sender gets the telemetry (PX4's receiver latches its partner)
+            if self._partner is not None:
+                log.warning("%s: partner %s -> %s (%s)", self.name, self._partner, addr,
+                            "signed frame" if self.signing else f"silent {silent:.1f} s")
+            self._partner = addr
+            self._partner_rx = now
+            self.peer = addr
 
     # ------------------------------------------------------------------ parsing
 
     def _reset_parser(self) -> None:
-        self.mav.buf = bytearray()
-        self.mav.buf_index = 0
-        self.mav.expected_length = _PARSER_IDLE_LENGTH
-        self._pos = 0
+        self._rx.clear()
+        self._rx_base = 0
+        self._rx_pending = False
         self._region = None
 
     def _flush_parser_at_eof(self) -> None:
-        leftover = self.mav.buf_len()
         if self._region is not None:
             self._drop(self._region[1], "region open at end of stream")
-        elif leftover and self.mav.buf[self.mav.buf_index] in _MAGICS:
-            self._drop("malformed", f"truncated frame at end of stream ({leftover} bytes)")
+        elif self._rx and self._rx[0] in _MAGICS:
+            self._drop("malformed", f"truncated frame at end of stream ({len(self._rx)} bytes)")
         self._reset_parser()
 
     def _drop(self, kind: str, reason: str) -> None:
@@ -721,48 +928,115 @@ class Link:
         self.drop_reasons[kind] = reason
         log.debug("%s: dropped (%s) %s", self.name, kind, reason)
 
-    def _feed(self, data: bytes, out: list[Any]) -> None:
-        if self.fast_decode and not self.signing and self._region is None and (
-            self.mav.buf_len() == 0
-        ):
+    def _feed(self, data: bytes, out: list[Any], deadline: float | None = None) -> None:
+        """Parse ``data`` (appended to what waits), until ``deadline`` (monotonic s) if
+        given, else to the end."""
+        if self.fast_decode and not self.signing and self._region is None and not self._rx:
             # Fast path: whole, valid, unsigned MAVLink 2 frames of known messages, decoded by
-            # hil.codec; from the first byte it does not take, pymavlink's parser (below).
+            # hil.codec; from the first byte it does not take, the parser below.
             msgs, taken = decode_frames(data)
             for m in msgs:
-                self._pos += len(m._msgbuf)
+                self._rx_base += len(m._msgbuf)
                 self._admit(m, m.get_type(), out)
+            self.parse_work["bytes_examined"] += taken
             if taken == len(data):
                 return
             data = data[taken:]
-        items = self.mav.parse_buffer(data)
-        while items:
-            items = self._classify(items, out)
+        self._rx += data
+        self._parse(out, deadline)
 
-    def _classify(self, items: list[Any], out: list[Any]) -> list[Any] | None:
-        """Account for parsed items in order; on a bad frame, re-scan and return the new items."""
-        for k, m in enumerate(items):
-            start = self._pos
-            kind = m.get_type()
-            if kind == "BAD_DATA":
-                if m.data and m.data[0] in _MAGICS:
-                    self._open_region(start, len(m.data), m.reason)
-                    return self._rescan(m, items[k + 1 :])
-                self._counts["garbage_bytes"] += len(m.data)
-                self._pos += len(m.data)
+    def _parse(self, out: list[Any], deadline: float | None) -> None:
+        """Frames from the receive buffer, each byte examined a bounded number of times.
+
+        From a start byte, the header gives the frame's length; a frame that is not all there
+        yet waits for more bytes. A frame whose flags, CRC or decoding fail opens a bad region
+        (see :meth:`_open_region`) and the search goes on from the byte after its start byte;
+        bytes that are no start byte are skipped by one C-level search.
+        """
+        buf = self._rx
+        n = len(buf)
+        base = self._rx_base
+        i = 0
+        work = 0
+        candidates = 0
+        fast = self.fast_decode
+        self._rx_pending = False
+        while i < n:
+            c = buf[i]
+            if c != 0xFD and c != 0xFE:
+                found = _MAGIC_RE.search(buf, i)
+                j = found.start() if found is not None else n
+                self._counts["garbage_bytes"] += j - i
+                work += j - i
+                i = j
                 continue
-            length = len(m._msgbuf)
-            if kind.startswith("UNKNOWN_"):
-                if not self._next_byte_is_boundary(items, k):
-                    self._open_region(start, length, "unknown id with no frame behind it")
-                    return self._rescan(m, items[k + 1 :])
+            candidates += 1
+            if deadline is not None and not candidates & 31 and time.monotonic() > deadline:
+                self._rx_pending = True
+                break
+            if c == 0xFD:
+                if n - i < 10:
+                    break  # wait for the header
+                flags = buf[i + 2]
+                sig_len = 13 if flags & 1 else 0
+                flen = buf[i + 1] + 12 + sig_len
+                work += 10
+                if flags & 0xFE:
+                    region = self._region
+                    if region is not None and base + i < region[0]:  # inside a bad region
+                        if base + i + flen > region[0]:
+                            self._region = (base + i + flen, region[1])
+                    else:
+                        self._open_region(base + i, flen, f"invalid incompat_flags 0x{flags:x}")
+                    i += 1
+                    continue
+                msgid = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+            else:
+                if n - i < 6:
+                    break
+                flags = sig_len = 0
+                flen = buf[i + 1] + 8
+                msgid = buf[i + 5]
+                work += 6
+            end = i + flen
+            if end > n:
+                break  # wait for the rest of the frame
+            start = base + i
+            if msgid not in _MAVLINK_MAP:
+                if end < n and buf[end] != 0xFD and buf[end] != 0xFE:
+                    self._open_region(start, flen, "unknown id with no frame behind it")
+                    i += 1
+                    continue
                 self._close_region(start)
-                self._pos += length
-                self._drop("unknown_id", kind)
+                self._drop("unknown_id", f"UNKNOWN_{msgid}")
+                i = end
+                continue
+            work += flen
+            crc_at = end - sig_len - 2
+            crc = mcrf4xx(_CRC_EXTRA[msgid], mcrf4xx(bytes(buf[i + 1 : crc_at])))
+            if crc != buf[crc_at] | (buf[crc_at + 1] << 8):
+                self._open_region(start, flen, f"invalid MAVLink CRC in msgID {msgid}")
+                i += 1
+                continue
+            frame = buf[i:end]
+            codec = codec_for(msgid) if fast and not flags and c == 0xFD else None
+            try:
+                if codec is not None:
+                    m = codec.decode(frame, frame[4], frame[5], frame[6])
+                else:
+                    m = self.mav.decode(frame)
+            except Exception as exc:  # noqa: BLE001 - MAVError, or a field pymavlink chokes on
+                self._open_region(start, flen, str(getattr(exc, "message", exc)))
+                i += 1
                 continue
             self._close_region(start)
-            self._pos += length
-            self._admit(m, kind, out)
-        return None
+            i = end
+            self._admit(m, m.get_type(), out)
+        if i:
+            del buf[:i]
+            self._rx_base = base + i
+        self.parse_work["candidates"] += candidates
+        self.parse_work["bytes_examined"] += work
 
     def _admit(self, m: Any, kind: str, out: list[Any]) -> None:
         """The checks of a well-framed message: system id, signature, fields; then ``out``."""
@@ -782,6 +1056,8 @@ class Link:
                 if self.on_invalid is not None:
                     self.on_invalid(m, why)
                 return
+        if self._rx_addr is not None:
+            self._note_sender()
         if self.validator is not None:
             try:
                 reason = self.validator(m)
@@ -796,16 +1072,10 @@ class Link:
         self._last_rx = time.monotonic()
         out.append(m)
 
-    def _next_byte_is_boundary(self, items: list[Any], k: int) -> bool:
-        if k + 1 < len(items):
-            nxt = items[k + 1]
-            data = nxt.data if nxt.get_type() == "BAD_DATA" else nxt._msgbuf
-            return bool(data) and data[0] in _MAGICS
-        if self.mav.buf_len() == 0:
-            return True
-        return self.mav.buf[self.mav.buf_index] in _MAGICS
-
     def _open_region(self, start: int, length: int, reason: str) -> None:
+        """A bad frame at stream offset ``start``: counted once, when the region it claims
+        (``length`` bytes) ends, together with the bad frames that start inside it; as a
+        truncated frame if a good frame starts inside it."""
         kind = "malformed" if "CRC" not in reason else "bad_crc"
         if "unknown id" in reason:
             kind = "unknown_id"
@@ -828,16 +1098,3 @@ class Link:
             self._drop("malformed", "truncated frame (a valid frame starts inside it)")
         else:
             self._drop(kind, self.drop_reasons.get(kind, kind))
-
-    def _rescan(self, bad: Any, later: list[Any]) -> list[Any] | None:
-        """Put back everything after the first byte of ``bad`` and parse again."""
-        raw = bad.data if bad.get_type() == "BAD_DATA" else bad._msgbuf
-        rest = bytearray(raw[1:])
-        for m in later:
-            rest += m.data if m.get_type() == "BAD_DATA" else m._msgbuf
-        rest += self.mav.buf[self.mav.buf_index :]
-        self.mav.buf = rest
-        self.mav.buf_index = 0
-        self.mav.expected_length = _PARSER_IDLE_LENGTH
-        self._pos += 1
-        return self.mav.parse_buffer(b"")

@@ -233,23 +233,27 @@ def test_serial_device_on_a_pty():
         os.close(slave)
 
 
-def test_udpout_answers_the_address_the_peer_sent_from():
+def test_udpout_keeps_its_configured_peer_whoever_answers():
+    """A udpout link sends to the address it was given, not to whoever sends to it (a
+    stranger's datagram must not move the telemetry); frames from elsewhere are still read."""
     port = free_port(socket.SOCK_DGRAM)
-    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # where frames go at first
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the configured peer
     listener.bind(("127.0.0.1", port))
-    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the GCS answers from here
+    listener.settimeout(2.0)
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a stranger
     other.bind(("127.0.0.1", 0))
-    other.settimeout(2.0)
+    other.settimeout(0.3)
     link = Link(f"udpout:127.0.0.1:{port}", name="fc")
     try:
         link.send(heartbeat())
-        listener.settimeout(2.0)
         _, fc_addr = listener.recvfrom(1000)
         other.sendto(heartbeat().pack(encoder(sysid=255)), fc_addr)
         assert collect(link, 1)
         link.send(heartbeat())
-        data, _ = other.recvfrom(1000)
+        data, _ = listener.recvfrom(1000)
         assert data[0] == 0xFD
+        with pytest.raises(TimeoutError):
+            other.recvfrom(1000)
     finally:
         link.close()
         listener.close()
@@ -344,3 +348,64 @@ def test_a_peer_that_resets_while_frames_are_corked_is_a_lost_link_not_a_crash()
         server.poll(0.0)  # and it carries on
     finally:
         server.close()
+
+
+# --- the parser is linear in its input ----------------------------------------------------------
+
+
+def _hostile_inputs(n: int) -> dict[str, bytes]:
+    import random
+
+    rng = random.Random(n)
+    enc = encoder()
+    frames = []
+    while sum(map(len, frames)) < n:
+        f = bytearray(sensor().pack(enc) if rng.random() < 0.5 else heartbeat().pack(enc))
+        if rng.random() < 0.1:
+            f[rng.randrange(len(f))] ^= 0x5A
+        frames.append(bytes(f))
+    header = bytes((0xFD, 0xFF, 0, 0, 0, 1, 1, 0, 0, 0))  # a known id claiming 267 bytes
+    return {
+        "0xfd": b"\xfd" * n,
+        "random": rng.randbytes(n),
+        "corrupt_frames": b"".join(frames)[:n],
+        "long_claims": (header * (n // len(header) + 1))[:n],
+        "v1_claims": (b"\xfe\xff" * n)[:n],
+    }
+
+
+def _work(data: bytes) -> dict[str, int]:
+    link = Link(f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}", name="count", validator=None)
+    try:
+        for i in range(0, len(data), 65536):
+            link._feed(data[i : i + 65536], [])
+        return dict(link.parse_work)
+    finally:
+        link.close()
+
+
+@pytest.mark.parametrize("kind", ["0xfd", "random", "corrupt_frames", "long_claims", "v1_claims"])
+def test_the_parser_examines_each_byte_a_bounded_number_of_times(kind):
+    """Work counted, not timed: the bytes the parser looks at (start-byte search, headers and
+    the frames whose CRC it checks) stay below one maximal frame (280 bytes) per input byte,
+    and grow in proportion to the input (the re-scanning parser of issue 12 grew with its
+    square: 16 KB of 0xFD took 3.3 s)."""
+    small, large = (_work(_hostile_inputs(n)[kind]) for n in (16 * 1024, 64 * 1024))
+    for w, n in ((small, 16 * 1024), (large, 64 * 1024)):
+        assert w["candidates"] <= n
+        assert w["bytes_examined"] <= 280 * n
+    ratio = large["bytes_examined"] / max(1, small["bytes_examined"])
+    assert 3.0 < ratio < 5.0, (small, large)
+
+
+def test_a_flood_is_parsed_over_several_polls_and_the_frame_behind_it_still_arrives(udp_pair):
+    """A poll parses for a bounded time: 60 KB of 0xFD (tens of milliseconds to parse) are
+    left partly for the next poll, and the heartbeat behind them is found."""
+    link, send = udp_pair
+    send(b"\xfd" * 60_000 + heartbeat().pack(encoder()))
+    time.sleep(0.05)
+    first = link.poll(0.0)
+    assert first == [] and link._rx_pending  # stopped at its budget, bytes to go
+    got = collect(link, 1, timeout=10.0)
+    assert [m.get_type() for m in got] == ["HEARTBEAT"]
+    assert link.counters()["drop_malformed"] >= 1
