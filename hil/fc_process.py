@@ -212,6 +212,18 @@ class LawAdapter:
                 if setter is not None:
                     setter(t.name, params.get(t.name))
 
+    def current_attitude_setpoint(self) -> tuple[float, float, float] | None:
+        """The law's latest roll, pitch, yaw setpoint (rad), None before its first step: the
+        one its last Command carried, else the last ``attitude_setpoint`` of the inner law's
+        ``last`` (``controller.law.TupleLawAdapter``, whose steps return plain tuples). Read
+        at the ATTITUDE_TARGET rate, not at every control step."""
+        if self.attitude_setpoint is not None:
+            return self.attitude_setpoint
+        sp = getattr(getattr(self.law, "last", None), "attitude_setpoint", None)
+        if sp is None or len(sp) != 3 or not all(math.isfinite(v) for v in sp):
+            return None
+        return (float(sp[0]), float(sp[1]), float(sp[2]))
+
     def reset(self) -> None:
         """Reset the law's internal state (called at each take-off)."""
         self.last = (0.0, 0.0, 0.0, 0.0)
@@ -326,6 +338,7 @@ class FlightController:
                                    signing_key=signing_key, gcs_sysids=gcs_sysids)
         self.autopilot.sm.on_transition = self._on_transition
         self.law = LawAdapter(law, self.autopilot.params)
+        self.autopilot.attitude_setpoint_of = self.law.current_attitude_setpoint
         self.estimator = estimator if estimator is not None else TruthEstimator()
         self.truth_mode = isinstance(self.estimator, TruthEstimator)
         self.sim = Link(
@@ -504,7 +517,6 @@ class FlightController:
         cmd = ActuatorCommand(out[0], out[1], out[2], out[3], armed, int(m.time_usec))
         self._send(cmd)
         ap.actuator = cmd
-        ap.attitude_setpoint = self.law.attitude_setpoint
         # The automatic transitions on this sample's estimate (take-off altitude reached,
         # touch-down, failsafes) after the answer went out, off the lockstep's critical path:
         # they take effect from the next sample's target, 4 ms later, as PX4's navigator

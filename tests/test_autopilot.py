@@ -138,8 +138,8 @@ def test_stream_scheduler_matches_each_streams_own_schedule():
     for _ in range(20000):
         now += rng.choice([0.0, 0.0002, 0.001, 0.004, 0.02, 0.3])
         if rng.random() < 0.002:
-            msg_id, value = rng.choice(ids), rng.choice([-1.0, 0.0, 1e3, 2e5, 1e6])
-            assert sched.set_interval(msg_id, value)
+            msg_id, value = rng.choice(ids[1:]), rng.choice([-1.0, 0.0, 1e3, 2e5, 1e6])
+            assert sched.set_interval(msg_id, value) is None
             if value < 0:
                 intervals.pop(msg_id, None)
             elif value == 0:
@@ -344,6 +344,7 @@ def exchange(ap: Autopilot, gcs: Link, msg, want: str, timeout: float = 2.0) -> 
             gcs.send(msg)
             sent = True
         if sent and any(m.get_type() == want for m in got):
+            feed_sensors(ap)  # the step before may have been long (a cold numba cache)
             ap.step()
             got += gcs.poll(0.05)
             return got

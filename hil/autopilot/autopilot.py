@@ -12,6 +12,7 @@ import functools
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -114,9 +115,12 @@ class Autopilot:
         self.last_gps: Any = None
         self.actuator: ActuatorCommand | None = None
         self.attitude_setpoint: tuple[float, float, float] | None = None  # from the law (rad)
+        # where ATTITUDE_TARGET reads the law's setpoint (hil-fc: the law adapter's)
+        self.attitude_setpoint_of: Callable[[], tuple[float, float, float] | None] = (
+            lambda: self.attitude_setpoint
+        )
         self._last_gcs_rx: float | None = None  # wall clock
-        self._clock = self._clock_wall = time.monotonic()  # telemetry streams' clock
-        self._clock_sim = 0.0
+        self._clock = tm.StreamClock(time.monotonic())  # the telemetry streams' clock
         self.counts = {"commands": 0, "acks_not_accepted": 0, "not_for_us": 0, "params": 0,
                        "refused_sysid": 0, "refused_frames": 0}  # fmt: skip
 
@@ -201,19 +205,11 @@ class Autopilot:
                         gl.link.send(out)
             finally:
                 gl.link.flush()
-        self.mission.step(now)
+        self.mission.step(now, clock)
 
     def _stream_clock(self, now: float) -> float:
-        """The clock the telemetry streams run on: it advances by whichever of wall and
-        simulated time advanced more since the last call. Running in lockstep faster than real
-        time, streams keep their rates in simulated time, as PX4's do (its clock is the
-        simulator's), so a ground station sees a 10 Hz position at 10 Hz of flight; with the
-        simulator stalled or away they keep them in wall time (heartbeats, health)."""
-        d_wall = now - self._clock_wall
-        d_sim = self.sim_time_s - self._clock_sim  # negative after a simulation restart
-        self._clock_wall, self._clock_sim = now, self.sim_time_s
-        self._clock += max(0.0, d_wall, d_sim)
-        return self._clock
+        """The telemetry streams' clock now (:class:`hil.autopilot.telemetry.StreamClock`)."""
+        return self._clock.read(now, self.sim_time_s)
 
     def close(self) -> None:
         """Close every ground-station link."""
@@ -390,10 +386,11 @@ class Autopilot:
                 return None
             return tm.position_target_local_ned(time_boot_ms, target.pos_ned, target.yaw)
         if msg_id == M.MAVLINK_MSG_ID_ATTITUDE_TARGET:
-            if self.attitude_setpoint is None or self.sm.target() is None:
-                return None
+            setpoint = self.attitude_setpoint_of()
+            if setpoint is None or self.sm.target() is None:
+                return None  # on the ground the law does not run: no setpoint
             throttle = self.actuator.throttle if self.actuator is not None else 0.0
-            return tm.attitude_target(time_boot_ms, self.attitude_setpoint, throttle)
+            return tm.attitude_target(time_boot_ms, setpoint, throttle)
         if e is None or not self.estimator_ok:
             return None
         if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
@@ -423,4 +420,3 @@ class Autopilot:
             "autopilot: state=%s %s", self.sm.state.value,
             " ".join(f"{k}={v}" for k, v in self.counts.items()),
         )  # fmt: skip
-

@@ -176,17 +176,30 @@ def _request_message(ctx: CommandContext, msg_id: float) -> CommandReply:
     return CommandReply(ACCEPTED, after=[out])
 
 
+MAX_MSG_ID = 2**24 - 1  # MAVLink 2 message ids are 24 bits
+
+
+def _message_id(value: float) -> int | None:
+    if not math.isfinite(value) or value != int(value) or not 0 <= value <= MAX_MSG_ID:
+        return None
+    return int(value)
+
+
 def _message_interval(ctx: CommandContext, msg: Any, get: bool) -> CommandReply:
     p, *_ = _params(msg)
-    if not math.isfinite(p[0]):
-        return CommandReply(DENIED, "bad message id")
-    msg_id = int(p[0])
-    if not get and not ctx.streams.set_interval(msg_id, p[1]):
-        return CommandReply(DENIED, f"message {msg_id} cannot be streamed at {p[1]} us")
-    if get and not ctx.streams.supported(msg_id):
-        return CommandReply(DENIED, f"message {msg_id} is not streamed")
-    reply = mavlink2.MAVLink_message_interval_message(msg_id, ctx.streams.interval_us(msg_id))
-    return CommandReply(ACCEPTED, after=[reply] if get else [])
+    msg_id = _message_id(p[0])
+    if msg_id is None:
+        return CommandReply(DENIED, f"bad message id {p[0]}")
+    if get:  # 0: not available (as PX4 answers for a message it does not stream)
+        return CommandReply(ACCEPTED, after=[_interval_message(ctx, msg_id)])
+    reason = ctx.streams.set_interval(msg_id, p[1])
+    if reason is not None:
+        return CommandReply(DENIED, f"interval refused: {reason}")
+    return CommandReply(ACCEPTED, f"message {msg_id} every {ctx.streams.interval_us(msg_id)} us")
+
+
+def _interval_message(ctx: CommandContext, msg_id: int) -> Any:
+    return mavlink2.MAVLink_message_interval_message(msg_id, ctx.streams.interval_us(msg_id))
 
 
 def handle_command(ctx: CommandContext, msg: Any) -> CommandReply:

@@ -734,18 +734,21 @@ class MissionManager:
 
     # ------------------------------------------------------------------ the loop
 
-    def step(self, now: float | None = None) -> None:
-        """Retries and time-outs of an upload, MISSION_CURRENT at 1 Hz (wall clock)."""
+    def step(self, now: float | None = None, stream_now: float | None = None) -> None:
+        """Retries and time-outs of an upload (wall clock ``now``), MISSION_CURRENT at 1 Hz of
+        the telemetry streams' clock ``stream_now`` (default: wall)."""
         if now is None:
             now = time.monotonic()
-        if self._upload is None and now < self._next_current:
+        if stream_now is None:
+            stream_now = now
+        if self._upload is None and stream_now < self._next_current:
             return  # nothing due (what _step would find)
         try:
-            self._step(now)
+            self._step(now, stream_now)
         except Exception:  # noqa: BLE001 - the mission must not take the autopilot down
             log.exception("mission protocol step failed")
 
-    def _step(self, now: float) -> None:
+    def _step(self, now: float, stream_now: float) -> None:
         up = self._upload
         if up is not None:
             if now - up.last_rx > TIMEOUT_S:
@@ -756,8 +759,10 @@ class MissionManager:
                 self._upload = None
             elif now - up.last_request > RETRY_S:
                 self._request(up, now)
-        if now >= self._next_current:
-            self._next_current = now + CURRENT_PERIOD_S
+        if stream_now >= self._next_current:
+            # on its own schedule (as StreamScheduler.due), so loop lag does not slow it
+            self._next_current = max(self._next_current + CURRENT_PERIOD_S,
+                                     stream_now + CURRENT_PERIOD_S / 2)
             self.host.broadcast(self.mission_current())
 
     def update(self, status: Status) -> None:

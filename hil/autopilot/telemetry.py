@@ -18,6 +18,7 @@ from plant.geodesy import Home, local_geodetic
 __all__ = [
     "DEFAULT_RATES_HZ",
     "SensorHealth",
+    "StreamClock",
     "StreamScheduler",
     "attitude",
     "attitude_quaternion",
@@ -61,6 +62,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     S.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
 }
 MAX_RATE_HZ = 250.0
+MAX_INTERVAL_US = 2**31 - 1  # the largest MESSAGE_INTERVAL.interval_us (int32) can report
 
 
 class SensorHealth:
@@ -301,6 +303,57 @@ def statustext(severity: int, text: str) -> object:
     return mavlink2.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace"))
 
 
+class StreamClock:
+    """The clock the telemetry streams run on (s): simulated time while the simulation runs,
+    wall time while it is stalled or away.
+
+    While simulated time advances (lockstep at any speed, or a real-time simulator), the clock
+    advances with it, as PX4's does (its clock is the simulator's): a ground station sees a
+    10 Hz position at 10 Hz of flight, however fast or slow the lockstep runs. Once simulated
+    time has not moved for ``stall_s`` of wall time, the clock runs on wall time (from the last
+    step of the simulation, so nothing is lost), so heartbeats and health keep coming; when
+    the simulation moves again the clock follows it from where it is (the stall is not counted
+    twice).
+
+    Simulated time moves in 4 ms steps while the flight controller steps every millisecond or
+    two: taking the larger of the wall and simulated increments at every call (as this clock
+    once did) counted each sensor period once in simulated time and again in the wall time
+    between its steps, about 1.4x every rate.
+    """
+
+    def __init__(self, now: float, sim_time_s: float = 0.0, stall_s: float = 0.25) -> None:
+        self.stall_s = stall_s
+        self._value = now
+        self._sim = sim_time_s
+        self._moved_at = now  # wall time of the simulation's last step
+        self._counted_to = now  # wall time up to which a stall has been counted
+        self._stalled = False
+
+    @property
+    def stalled(self) -> bool:
+        """True while the clock runs on wall time."""
+        return self._stalled
+
+    def read(self, now: float, sim_time_s: float) -> float:
+        """The clock at wall time ``now`` (s) and simulated time ``sim_time_s`` (s); it never
+        goes back (a simulation that restarts starts from the clock's value)."""
+        if sim_time_s != self._sim:
+            if sim_time_s > self._sim:
+                if self._stalled:  # wall time counted the stall: add only what is left of it
+                    self._value += max(0.0, now - self._counted_to)
+                else:
+                    self._value += sim_time_s - self._sim
+            self._sim = sim_time_s
+            self._moved_at = self._counted_to = now
+            self._stalled = False
+        elif now - self._moved_at > self.stall_s:
+            self._stalled = True
+            if now > self._counted_to:
+                self._value += now - self._counted_to
+                self._counted_to = now
+        return self._value
+
+
 class StreamScheduler:
     """Message intervals of one link (wall clock, s) and when each stream is next due."""
 
@@ -314,12 +367,24 @@ class StreamScheduler:
         """True if ``msg_id`` can be streamed."""
         return msg_id in DEFAULT_RATES_HZ
 
-    def set_interval(self, msg_id: int, interval_us: float) -> bool:
-        """SET_MESSAGE_INTERVAL semantics: -1 stops, 0 restores the default, > 0 in us
-        (at most 250 Hz). False if the stream is not supported or the value is not finite."""
-        if not self.supported(msg_id) or not math.isfinite(interval_us):
-            return False
-        if interval_us < 0:
+    def set_interval(self, msg_id: int, interval_us: float) -> str | None:
+        """SET_MESSAGE_INTERVAL: -1 stops the stream, 0 restores its default, > 0 is the interval
+        in us (faster than ``MAX_RATE_HZ`` is sent at ``MAX_RATE_HZ``; :meth:`interval_us` says
+        what is in force). Returns None when taken, else why not: a stream this autopilot does
+        not send, a value not finite, another negative value, one above ``MAX_INTERVAL_US`` (that
+        MESSAGE_INTERVAL could not report), or any change of HEARTBEAT (always 1 Hz: a link
+        without it is a lost link for every station on it; PX4 refuses it too)."""
+        if not self.supported(msg_id):
+            return f"message {msg_id} is not streamed"
+        if not math.isfinite(interval_us):
+            return f"interval {interval_us} not finite"
+        if msg_id == S.MAVLINK_MSG_ID_HEARTBEAT and interval_us != 0:
+            return "HEARTBEAT is always sent at 1 Hz"
+        if interval_us < 0 and interval_us != -1:
+            return f"interval {interval_us:g} us: -1 stops, 0 is the default, else > 0"
+        if interval_us > MAX_INTERVAL_US:
+            return f"interval {interval_us:g} us above {MAX_INTERVAL_US} us"
+        if interval_us == -1:
             self.intervals.pop(msg_id, None)
         elif interval_us == 0:
             self.intervals[msg_id] = 1.0 / DEFAULT_RATES_HZ[msg_id]
@@ -327,10 +392,13 @@ class StreamScheduler:
             self.intervals[msg_id] = max(interval_us * 1e-6, 1.0 / MAX_RATE_HZ)
         self._next.pop(msg_id, None)
         self._next_due = -math.inf
-        return True
+        return None
 
     def interval_us(self, msg_id: int) -> int:
-        """Current interval in us, -1 if stopped (MESSAGE_INTERVAL semantics)."""
+        """The interval in force in us (MESSAGE_INTERVAL semantics): -1 if stopped, 0 if this
+        autopilot does not send ``msg_id``."""
+        if not self.supported(msg_id):
+            return 0
         interval = self.intervals.get(msg_id)
         return -1 if interval is None else int(round(interval * 1e6))
 
