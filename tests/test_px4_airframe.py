@@ -484,3 +484,33 @@ def test_px4_loops_hold_the_nonlinear_plant_level(paper_params):
     assert np.max(np.abs(sim.x[10:13])) < np.radians(0.2)
     # the roll/pitch rate limit holds (with the overshoot of a 8 rad/s loop)
     assert peak_rate < 1.3 * np.radians(p["MC_ROLLRATE_MAX"])
+
+
+def test_docs_quote_the_files():
+    """docs/px4.md explains the values: its figures are the files' (regenerated files whose
+    values moved need the page updated too)."""
+    doc = (ROOT / "docs" / "px4.md").read_text()
+    p = _load(PARAMS_FILE)
+    for name in ("CA_SV_CS0_TRQ_R", "CA_SV_CS1_TRQ_P", "CA_SV_CS2_TRQ_Y", "THR_MDL_FAC",
+                 "MPC_THR_HOVER", "MPC_THR_MAX", "MPC_THR_MIN", "MC_PITCHRATE_MAX",
+                 "MC_YAWRATE_MAX", "MPC_XY_VEL_MAX", "MPC_XY_CRUISE", "MPC_ACC_HOR",
+                 "MPC_TILTMAX_AIR", "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_D_ACC"):
+        m = re.search(rf"`{name}`\s+(-?\d+(?:\.\d+)?)", doc)
+        assert m, f"docs/px4.md does not quote {name}"
+        assert float(m.group(1)) == pytest.approx(p[name], abs=1e-9), name
+    assert f"{_torque_unit():.3f} N m" in doc
+    for axis, rate, att in (("roll", "ROLLRATE", "ROLL"), ("pitch", "PITCHRATE", "PITCH"),
+                            ("yaw", "YAWRATE", "YAW")):
+        row = re.search(rf"^  \| {axis} \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|",
+                        doc, re.M)
+        assert row, f"no gain row for {axis}"
+        got = [float(g) for g in row.groups()]
+        want = [p[f"MC_{att}_P"], p[f"MC_{rate}_K"], p[f"MC_{rate}_P"], p[f"MC_{rate}_I"]]
+        assert got == pytest.approx(want, abs=1e-9), axis
+
+
+def test_the_calm_scenario_loads():
+    from plant.scenario import load_scenario
+
+    sc = load_scenario(PX4_DIR / "calm.toml")
+    assert sc.initial_state == "ground" and not sc.wind and not sc.perturbation
