@@ -514,3 +514,17 @@ def test_the_calm_scenario_loads():
 
     sc = load_scenario(PX4_DIR / "calm.toml")
     assert sc.initial_state == "ground" and not sc.wind and not sc.perturbation
+
+
+@pytest.mark.parametrize("path", [PARAMS_FILE, SITL_FILE], ids=lambda p: p.name)
+def test_px4s_own_constraints_hold(path):
+    """MulticopterPositionControl::parameters_update constrains (and warns about) a cruise speed
+    above the maximum, a hover thrust outside min/max, take-off and landing speeds above the
+    vertical limits and automatic climb/descent rates above them: none of it may trigger."""
+    p = _load(path)
+    assert p["MPC_XY_CRUISE"] <= p["MPC_XY_VEL_MAX"]
+    assert p["MPC_THR_MIN"] < p["MPC_THR_HOVER"] < p["MPC_THR_MAX"]
+    assert p["MPC_TKO_SPEED"] <= p["MPC_Z_VEL_MAX_UP"]
+    assert p["MPC_LAND_SPEED"] <= p["MPC_Z_VEL_MAX_DN"]
+    assert p["MPC_Z_V_AUTO_UP"] <= p["MPC_Z_VEL_MAX_UP"]
+    assert p["MPC_Z_V_AUTO_DN"] <= p["MPC_Z_VEL_MAX_DN"]
