@@ -789,7 +789,7 @@ class Link:
             self._alive_logged = alive
             if alive:
                 log.info("%s: link up", self.name)
-            elif self.connected:
+            elif self.connected and not self.tx_stalled:  # a stall is logged where it is seen
                 log.warning("%s: link lost (silent %.1f s)", self.name, self.silence_s())
 
     def _client_answering(self, now: float) -> bool:

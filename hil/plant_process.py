@@ -245,7 +245,7 @@ class PlantServer:
             self.cmd = cmd
             self.stats.commands_applied += 1
             self._last_cmd_wall = time.monotonic()
-            if self.failsafe:
+            if self.failsafe and not self.link.tx_stalled:  # commands, and sensors get there
                 self.failsafe = False
                 self._event("failsafe released", "actuator commands resumed")
             if is_lockstep(m):
@@ -268,6 +268,10 @@ class PlantServer:
             self._event("failsafe engaged",
                         f"no actuator command for {silent:.3f} s (limit "
                         f"{self.failsafe_timeout} s): throttle idle, vanes centred")
+        elif not self.failsafe and self.cmd.armed and self.link.tx_stalled:
+            self.failsafe = True
+            self._event("failsafe engaged", "the flight controller stopped reading the sensors "
+                        "(simulator link lost): throttle idle, vanes centred")
 
     def advance(self) -> None:
         self.sim.step(self._u(), PHYSICS_HZ // SENSOR_HZ)
@@ -361,6 +365,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bind", metavar="ADDR",
                     help="address a listening --link (tcpin:, udpin:) may bind beyond loopback "
                          "(default 127.0.0.1 only; see docs/safety.md)")
+    ap.add_argument("--allow-takeover", action="store_true",
+                    help="a new simulator client replaces one that is connected and answering "
+                         "(default: it is refused until that one is silent --failsafe-timeout s)")
     add_priority_argument(ap)
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args(argv)
@@ -392,7 +399,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         link = Link(a.link, baud=a.baud, source_system=1, source_component=51,
-                    name="sim-link", timeout_s=max(1.0, a.failsafe_timeout))
+                    name="sim-link", timeout_s=max(1.0, a.failsafe_timeout),
+                    allow_takeover=a.allow_takeover, client_timeout_s=a.failsafe_timeout)
     except (LinkError, OSError) as exc:
         print(f"hil-plant: cannot open the simulator link {a.link!r}: {exc}", file=sys.stderr)
         return 2
