@@ -100,6 +100,7 @@ class Derivation:
     rate_i: np.ndarray  # (3,)
     rate_max_dps: np.ndarray  # (3,)
     xy_vel_max: float  # m/s
+    gravity: float  # m/s^2
     design_pid: dict
 
 
@@ -171,7 +172,7 @@ def derive(params: SaucerParams, altitude: float = 3.0) -> Derivation:
         rotor_momentum=h, attitude_p=att_p, rate_k=rate_k, rate_p=rate_kp / rate_k,
         rate_i=rate_ki / rate_k,
         rate_max_dps=np.array([rp_max, rp_max, yaw_max]), xy_vel_max=_speed_limit(params),
-        design_pid=pid)
+        gravity=params["environment.gravity"], design_pid=pid)
 
 
 def _speed_limit(params: SaucerParams) -> float:
@@ -249,9 +250,8 @@ def parameters(d: Derivation, target: str) -> list[Param]:
     add(Param("MPC_TILTMAX_AIR", round(TILT_MAX_DEG, 1), "float", "deg, as hil-fc"))
     add(Param("MPC_XY_VEL_MAX", d.xy_vel_max, "float", "m/s"))
     add(Param("MPC_XY_CRUISE", max(3.0, math.floor(0.7 * d.xy_vel_max)), "float", "m/s"))
-    g = 9.80665
-    add(Param("MPC_ACC_HOR", max(2.0, round(g * math.tan(math.radians(TILT_MAX_DEG / 2)), 1)),
-              "float", "m/s^2 at half the tilt limit"))
+    acc = d.gravity * math.tan(math.radians(TILT_MAX_DEG / 2))
+    add(Param("MPC_ACC_HOR", max(2.0, round(acc, 1)), "float", "m/s^2 at half the tilt limit"))
     add(Param("MPC_Z_VEL_MAX_UP", 2.0, "float", "m/s"))
     add(Param("MPC_Z_VEL_MAX_DN", 1.0, "float", "m/s, slow into the duct's own wake"))
     add(Param("MPC_Z_V_AUTO_UP", 1.5, "float", "m/s"))
@@ -259,7 +259,8 @@ def parameters(d: Derivation, target: str) -> list[Param]:
     add(Param("MPC_TKO_SPEED", 1.0, "float", "m/s"))
     add(Param("MPC_LAND_SPEED", 0.7, "float", "m/s"))
     add(Param("MPC_XY_P", og.pos_p, "float", "as hil-fc"))
-    add(Param("MPC_XY_VEL_P_ACC", max(1.2, og.vel_p), "float", "hil-fc 1.0; PX4's minimum 1.2"))
+    add(Param("MPC_XY_VEL_P_ACC", max(1.2, og.vel_p), "float",
+              f"hil-fc {og.vel_p:.1f}; PX4's minimum 1.2"))
     add(Param("MPC_XY_VEL_I_ACC", og.vel_i, "float", "as hil-fc"))
     add(Param("MPC_XY_VEL_D_ACC", 0.1, "float", "hil-fc 0; PX4's minimum 0.1"))
     add(Param("MPC_Z_P", og.alt_p, "float", "as hil-fc"))
