@@ -409,3 +409,194 @@ def test_a_flood_is_parsed_over_several_polls_and_the_frame_behind_it_still_arri
     got = collect(link, 1, timeout=10.0)
     assert [m.get_type() for m in got] == ["HEARTBEAT"]
     assert link.counters()["drop_malformed"] >= 1
+
+
+# --- partners: the simulator port and the ground link are not anybody's ------------------------
+
+
+def _wait(cond, timeout: float = 3.0, step=None) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if step is not None:
+            step()
+        if cond():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def _closed_by_peer(sock: socket.socket, timeout: float = 2.0) -> bool:
+    sock.settimeout(timeout)
+    try:
+        return sock.recv(100) == b""
+    except ConnectionResetError:
+        return True
+    except TimeoutError:
+        return False
+
+
+def test_tcp_server_refuses_a_second_client_while_the_first_answers():
+    port = free_port()
+    server = Link(f"tcpin:127.0.0.1:{port}", name="plant", client_timeout_s=0.3)
+    fc = Link(f"tcp:127.0.0.1:{port}", name="fc", source_system=2)
+    try:
+        def answer():
+            fc.send(heartbeat())
+            fc.poll(0.0)
+            server.poll(0.01)
+
+        assert _wait(lambda: server.connected and server.counters()["rx_frames"] > 0, step=answer)
+        strangers = [socket.create_connection(("127.0.0.1", port), timeout=2) for _ in range(3)]
+        for s in strangers:  # accepted by the kernel at once (backlog > 1), then closed by us
+            s.sendall(b"\xfd" * 1000)
+        assert _wait(lambda: server.counters()["clients_refused"] == 3, step=answer)
+        assert all(_closed_by_peer(s) for s in strangers)
+        assert server.connected and server.counters()["connects"] == 1
+        server.send(heartbeat())
+        assert collect(fc, 1)  # the flight controller still has the port
+        # silent for longer than client_timeout_s: its place is free
+        time.sleep(0.4)
+        server.poll(0.0)
+        late = socket.create_connection(("127.0.0.1", port), timeout=2)
+        assert _wait(lambda: server.counters()["connects"] == 2, step=lambda: server.poll(0.01))
+        late.sendall(heartbeat().pack(encoder(sysid=7)))
+        got = collect(server, 1)
+        assert [m.get_srcSystem() for m in got] == [7]
+        late.close()
+        for s in strangers:
+            s.close()
+    finally:
+        fc.close()
+        server.close()
+
+
+def test_tcp_server_with_allow_takeover_lets_a_new_client_replace_the_first():
+    port = free_port()
+    server = Link(f"tcpin:127.0.0.1:{port}", name="plant", allow_takeover=True)
+    first = socket.create_connection(("127.0.0.1", port), timeout=2)
+    try:
+        first.sendall(heartbeat().pack(encoder(sysid=2)))
+        assert collect(server, 1)
+        second = socket.create_connection(("127.0.0.1", port), timeout=2)
+        assert _wait(lambda: server.counters()["connects"] == 2, step=lambda: server.poll(0.01))
+        assert _closed_by_peer(first)
+        assert server.counters()["clients_refused"] == 0
+        second.close()
+    finally:
+        first.close()
+        server.close()
+
+
+def test_a_client_that_connects_while_the_server_waits_in_poll_is_accepted_at_once():
+    """No accept poll interval: select wakes the server for the new connection."""
+    port = free_port()
+    server = Link(f"tcpin:127.0.0.1:{port}", name="plant")
+    try:
+        import threading
+
+        held: list[socket.socket] = []
+        timer = threading.Timer(0.1, lambda: held.append(
+            socket.create_connection(("127.0.0.1", port))))
+        timer.start()
+        server.poll(1.0)  # returns at its timeout (nothing to read), but accepted on the way
+        timer.join()
+        assert server.connected and server.counters()["connects"] == 1
+        held[0].close()
+    finally:
+        server.close()
+
+
+def test_udpin_latches_its_partner_and_a_strangers_frames_do_not_move_the_telemetry():
+    port = free_port(socket.SOCK_DGRAM)
+    link = Link(f"udpin:127.0.0.1:{port}", name="fc", partner_timeout_s=0.3)
+    station, stranger = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    try:
+        for s in (station, stranger):
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.3)
+        station.sendto(heartbeat().pack(encoder(sysid=255)), ("127.0.0.1", port))
+        assert collect(link, 1)
+        stranger.sendto(heartbeat().pack(encoder(sysid=254)), ("127.0.0.1", port))
+        assert collect(link, 1)  # its frames are read ...
+        link.send(heartbeat())
+        assert station.recvfrom(1000)[0][0] == 0xFD  # ... but the telemetry stays
+        with pytest.raises(TimeoutError):
+            stranger.recvfrom(1000)
+        assert link.peer == station.getsockname()
+        time.sleep(0.4)  # the partner is silent for longer than partner_timeout_s
+        stranger.sendto(heartbeat().pack(encoder(sysid=254)), ("127.0.0.1", port))
+        assert collect(link, 1)
+        link.send(heartbeat())
+        assert stranger.recvfrom(1000)[0][0] == 0xFD
+    finally:
+        station.close()
+        stranger.close()
+        link.close()
+
+
+def test_signed_udpin_moves_its_partner_only_for_a_validly_signed_frame(tmp_path):
+    key = bytes(range(32))
+    port = free_port(socket.SOCK_DGRAM)
+    link = Link(f"udpin:127.0.0.1:{port}", name="fc", signing_key=key)
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    try:
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.3)
+        station, other = socks
+        signer = encoder(sysid=255)
+        signer.signing.secret_key = key
+        signer.signing.sign_outgoing = True
+        signer.signing.timestamp = link.mav.signing.timestamp
+        station.sendto(heartbeat().pack(signer), ("127.0.0.1", port))
+        assert collect(link, 1)
+        other.sendto(heartbeat().pack(encoder(sysid=255)), ("127.0.0.1", port))  # unsigned
+        link.poll(0.1)
+        link.send(heartbeat())
+        assert station.recvfrom(1000)[0][0] == 0xFD
+        with pytest.raises(TimeoutError):
+            other.recvfrom(1000)
+        other.sendto(heartbeat().pack(signer), ("127.0.0.1", port))  # the station moved port
+        assert collect(link, 1)
+        link.send(heartbeat())
+        assert other.recvfrom(1000)[0][0] == 0xFD
+    finally:
+        for s in socks:
+            s.close()
+        link.close()
+
+
+def test_signing_state_survives_a_restart_so_a_captured_frame_is_refused(tmp_path):
+    from hil.link import read_signing_key
+
+    key_file = tmp_path / "ground.key"
+    key_file.write_bytes(bytes(range(32)))
+    key_file.chmod(0o600)
+    key = read_signing_key(key_file)
+    assert key.hex() not in repr(key)
+    port = free_port(socket.SOCK_DGRAM)
+    signer = encoder(sysid=255)
+    signer.signing.secret_key = bytes(key)
+    signer.signing.sign_outgoing = True
+    signer.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+    arm = mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    captured = bytes(arm.pack(signer))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        with Link(f"udpin:127.0.0.1:{port}", name="fc", signing_key=key) as link:
+            tx.sendto(captured, ("127.0.0.1", port))
+            assert [m.get_type() for m in collect(link, 1)] == ["COMMAND_LONG"]
+        state = list(tmp_path.glob("ground.key.*.signing-state.json"))
+        assert len(state) == 1 and state[0].stat().st_mode & 0o077 == 0
+        with Link(f"udpin:127.0.0.1:{port}", name="fc", signing_key=read_signing_key(key_file)
+                  ) as link:  # fmt: skip
+            tx.sendto(captured, ("127.0.0.1", port))  # the replay
+            signer.signing.timestamp += 1
+            tx.sendto(bytes(heartbeat().pack(signer)), ("127.0.0.1", port))  # a fresh frame
+            got = collect(link, 1)
+            time.sleep(0.05)
+            got += link.poll(0.05)
+            assert [m.get_type() for m in got] == ["HEARTBEAT"]
+            assert link.counters()["drop_bad_signature"] == 1
+    finally:
+        tx.close()
