@@ -257,41 +257,41 @@ def test_param_set_in_and_out_of_range():
     changes = []
     gain = Tunable("SAU_KP_ROLL", 2.0, 0.0, 10.0, "roll gain")
     reg.register(gain, lambda n, v: changes.append(v))
-    proto = ParamProtocol(reg, tm.statustext)
+    proto = ParamProtocol(reg)
 
     def param_set(name, value, ptype=M.MAV_PARAM_TYPE_REAL32):
         return proto.handle(M.MAVLink_param_set_message(1, 1, name.encode(), value, ptype))
 
-    out = param_set("MIS_TAKEOFF_ALT", 5.0)
-    assert [m.get_type() for m in out] == ["PARAM_VALUE"]
+    out, why = param_set("MIS_TAKEOFF_ALT", 5.0)
+    assert [m.get_type() for m in out] == ["PARAM_VALUE"] and why is None
     assert out[0].param_id == "MIS_TAKEOFF_ALT" and out[0].param_value == 5.0
     assert out[0].param_type == M.MAV_PARAM_TYPE_REAL32
     assert reg.get("MIS_TAKEOFF_ALT") == 5.0
 
-    out = param_set("MIS_TAKEOFF_ALT", 500.0)  # out of range: refused, old value echoed
-    assert [m.get_type() for m in out] == ["PARAM_VALUE", "STATUSTEXT"]
+    out, why = param_set("MIS_TAKEOFF_ALT", 500.0)  # out of range: refused, old value echoed
+    assert [m.get_type() for m in out] == ["PARAM_VALUE"]
     assert out[0].param_value == 5.0 and reg.get("MIS_TAKEOFF_ALT") == 5.0
-    assert "outside" in out[1].text
+    assert "outside" in why
 
-    out = param_set("COM_DL_LOSS_T", math.nan)
-    assert out[0].param_value == 10.0 and "finite" in out[1].text
+    out, why = param_set("MPC_LAND_SPEED", math.nan)
+    assert out[0].param_value == 0.7 and "finite" in why
 
-    out = param_set("COM_DL_LOSS_T", 20.0, ptype=M.MAV_PARAM_TYPE_INT32)
-    assert out[0].param_value == 10.0 and "REAL32" in out[1].text
+    out, why = param_set("MPC_LAND_SPEED", 1.0, ptype=M.MAV_PARAM_TYPE_INT32)
+    assert out[0].param_value == 0.7 and "REAL32" in why
 
-    out = param_set("NO_SUCH_PARAM", 1.0)
-    assert [m.get_type() for m in out] == ["STATUSTEXT"]
+    out, why = param_set("NO_SUCH_PARAM", 1.0)
+    assert out == [] and "unknown" in why
 
-    assert param_set("SAU_KP_ROLL", 3.5)[0].param_value == 3.5 and changes == [3.5]
-    assert param_set("SAU_KP_ROLL", -1.0)[0].param_value == 3.5 and changes == [3.5]
+    assert param_set("SAU_KP_ROLL", 3.5)[0][0].param_value == 3.5 and changes == [3.5]
+    assert param_set("SAU_KP_ROLL", -1.0)[0][0].param_value == 3.5 and changes == [3.5]
 
-    listing = proto.handle(M.MAVLink_param_request_list_message(1, 1))
+    listing, _ = proto.handle(M.MAVLink_param_request_list_message(1, 1))
     assert [m.param_index for m in listing] == list(range(len(reg)))
     assert all(m.param_count == len(reg) for m in listing)
-    read = proto.handle(M.MAVLink_param_request_read_message(1, 1, b"", 0))
+    read, _ = proto.handle(M.MAVLink_param_request_read_message(1, 1, b"", 0))
     assert read[0].param_id == reg.names()[0]
-    read = proto.handle(M.MAVLink_param_request_read_message(1, 1, b"COM_DL_LOSS_T", -1))
-    assert read[0].param_value == 10.0
+    read, _ = proto.handle(M.MAVLink_param_request_read_message(1, 1, b"MPC_LAND_SPEED", -1))
+    assert read[0].param_value == 0.7
     with pytest.raises(ValueError):
         Tunable("A_NAME_THAT_IS_TOO_LONG", 1.0, 0.0, 2.0)
 

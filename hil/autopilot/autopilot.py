@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ from hil.autopilot import telemetry as tm
 from hil.autopilot.commands import CommandContext, handle_command
 from hil.autopilot.mission import MISSION_MESSAGES, MissionManager
 from hil.autopilot.params import ParamProtocol, ParamRegistry, default_registry
+from hil.autopilot.rate_limit import ReportLimiter
 from hil.autopilot.state_machine import FlightState, FlightStateMachine, Status, Transition
 from hil.link import Link
 from hil.wire import ActuatorCommand, mavlink2
@@ -35,6 +35,10 @@ log = logging.getLogger(__name__)
 DEFAULT_GCS_URLS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
 SYSID, COMPID = 1, 1
 M = mavlink2
+REPORT_PERIOD_S, REPORT_BURST = 1.0, 3  # refusals: STATUSTEXT and log lines per link and kind
+# refusals of these are logged but get no STATUSTEXT (PX4 sends none for them either)
+QUIET_REFUSALS = (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                  M.MAV_CMD_GET_MESSAGE_INTERVAL)  # fmt: skip
 
 
 @dataclass(slots=True)
@@ -91,7 +95,7 @@ class Autopilot:
     ) -> None:
         self.params = params or default_registry()
         self.gcs_sysids = None if gcs_sysids is None else frozenset(int(s) for s in gcs_sysids)
-        self.param_protocol = ParamProtocol(self.params, tm.statustext)
+        self.param_protocol = ParamProtocol(self.params)
         self.health = health or tm.SensorHealth()
         self.sm = FlightStateMachine(self.params, on_transition=self._on_transition)
         self.mission = MissionManager(self)
@@ -105,7 +109,9 @@ class Autopilot:
         ]  # fmt: skip
         for gl in self.links:
             gl.link.on_invalid = functools.partial(self._on_refused_frame, gl)
-        self._refusal_text_at: dict[int, float] = {}  # per link: last refusal STATUSTEXT
+        # refusals' STATUSTEXT and log lines: at most 3 a second per link and kind
+        self._reports = ReportLimiter(REPORT_PERIOD_S, REPORT_BURST)
+        self._accepted_logs = ReportLimiter(REPORT_PERIOD_S, REPORT_BURST)  # their INFO lines
         self.sim_time_s = 0.0
         self.estimate: Estimate | None = None
         self.estimator_ok = False
@@ -206,6 +212,8 @@ class Autopilot:
             finally:
                 gl.link.flush()
         self.mission.step(now, clock)
+        for (index, category), n in self._reports.due(now):
+            self._say_suppressed(self.links[index], category, n)
 
     def _stream_clock(self, now: float) -> float:
         """The telemetry streams' clock now (:class:`hil.autopilot.telemetry.StreamClock`)."""
@@ -222,8 +230,34 @@ class Autopilot:
             gl.link.send(msg)
 
     def statustext(self, severity: int, text: str) -> None:
-        """STATUSTEXT to every ground station."""
-        self.broadcast(tm.statustext(severity, text))
+        """STATUSTEXT to every ground station (chunked beyond 50 characters)."""
+        for msg in tm.statustexts(severity, text):
+            self.broadcast(msg)
+
+    def report_refusal(self, link: Any, category: str, text: str, statustext: bool = True,
+                       now: float | None = None) -> None:  # fmt: skip
+        """Log a refusal (WARNING) and tell the station on ``link`` (a Link or its GcsLink)
+        why (STATUSTEXT), at most ``REPORT_BURST`` times per ``REPORT_PERIOD_S`` per link and
+        ``category``; the next report says how many were held back meanwhile, and so does a
+        line of its own once a flood is over."""
+        gl = link if isinstance(link, GcsLink) else next(g for g in self.links if g.link is link)
+        index = self.links.index(gl)
+        held = self._reports.allow((index, category), time.monotonic() if now is None else now)
+        if held is None:
+            return
+        if held:
+            text = f"{text} ({held} more suppressed)"
+        log.warning("%s: %s", gl.link.name, text)
+        if statustext:
+            for msg in tm.statustexts(M.MAV_SEVERITY_WARNING, text):
+                gl.link.send(msg)
+
+    def _say_suppressed(self, gl: GcsLink, category: str, n: int) -> None:
+        text = f"{n} more {category} refusals suppressed"
+        log.warning("%s: %s", gl.link.name, text)
+        if category != "interval":
+            for msg in tm.statustexts(M.MAV_SEVERITY_WARNING, text):
+                gl.link.send(msg)
 
     # ------------------------------------------------------------------ incoming
 
@@ -245,8 +279,8 @@ class Autopilot:
 
     def _refuse(self, gl: GcsLink, msg: Any, reason: str) -> None:
         """Answer a command, parameter write or mission message we will not take: COMMAND_ACK
-        DENIED (PARAM_VALUE echo, MISSION_ACK DENIED) and a STATUSTEXT (at most 2 per second
-        and link); other messages are only counted."""
+        DENIED (PARAM_VALUE echo, MISSION_ACK DENIED) and a STATUSTEXT (rate-limited:
+        :meth:`report_refusal`); other messages are only counted."""
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if hasattr(msg, "target_component") and not self._for_us(msg):
@@ -270,14 +304,8 @@ class Autopilot:
         else:
             return
         self.counts["acks_not_accepted"] += 1
-        now = time.monotonic()
-        key = id(gl)
-        if now - self._refusal_text_at.get(key, -math.inf) < 0.5:
-            log.debug("%s: %s from %d/%d refused: %s", gl.link.name, what, *src, reason)
-            return
-        self._refusal_text_at[key] = now
-        log.warning("%s: %s from %d/%d refused: %s", gl.link.name, what, *src, reason)
-        gl.link.send(tm.statustext(M.MAV_SEVERITY_WARNING, f"{what} refused: {reason}"))
+        log.debug("%s: %s from %d/%d refused: %s", gl.link.name, what, *src, reason)
+        self.report_refusal(gl, "refused", f"{what} refused: {reason}")
 
     @staticmethod
     def _for_us(msg: Any) -> bool:
@@ -307,12 +335,11 @@ class Autopilot:
                 gl.link.send(extra)
             if reply.result != M.MAV_RESULT_ACCEPTED:
                 self.counts["acks_not_accepted"] += 1
-                log.warning("command %d refused (%d): %s", msg.command, reply.result, reply.reason)
-                if reply.reason and msg.command not in (
-                    M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_SET_MESSAGE_INTERVAL,
-                ):  # fmt: skip
-                    gl.link.send(tm.statustext(M.MAV_SEVERITY_WARNING, reply.reason))
-            else:
+                quiet = msg.command in QUIET_REFUSALS
+                text = reply.reason or f"command {msg.command} refused ({reply.result})"
+                self.report_refusal(gl, "interval" if quiet else "command", text,
+                                    statustext=not quiet, now=now)  # fmt: skip
+            elif self._accepted_logs.allow((id(gl), msg.command), now) is not None:
                 log.info("command %d accepted %s", msg.command, reply.reason)
         elif kind in MISSION_MESSAGES:
             if not self._for_us(msg):
@@ -324,7 +351,9 @@ class Autopilot:
                 self.counts["not_for_us"] += 1
                 return
             self.counts["params"] += 1
-            answers = self.param_protocol.handle(msg)
+            answers, refusal = self.param_protocol.handle(msg)
+            if refusal is not None:
+                self.report_refusal(gl, "param", refusal, now=now)
             if kind == "PARAM_SET":
                 for gl_other in self.links:  # a change is announced to every ground station
                     for out in answers:

@@ -84,6 +84,7 @@ from hil.autopilot.state_machine import (
     FlightStateMachine,
     Status,
 )
+from hil.autopilot.telemetry import statustexts
 from hil.wire import mavlink2
 from plant.geodesy import Home, geodetic_to_ned
 
@@ -95,6 +96,7 @@ __all__ = [
     "Refusal",
     "WireItem",
     "check_item",
+    "statustexts",
 ]
 
 log = logging.getLogger(__name__)
@@ -138,23 +140,6 @@ def command_name(command: int) -> str:
     """``MAV_CMD_...`` name of a command number (or the number)."""
     entry = M.enums["MAV_CMD"].get(command)
     return entry.name.removeprefix("MAV_CMD_") if entry is not None else str(command)
-
-
-_text_id = 0
-
-
-def statustexts(severity: int, text: str) -> list[Any]:
-    """STATUSTEXT of any length: one message, or MAVLink 2 chunks of 50 characters (same
-    ``id``, ``chunk_seq`` 0, 1, ...; a chunk shorter than 50 ends the text)."""
-    global _text_id
-    raw = text.encode("ascii", "replace")
-    if len(raw) <= 50:
-        return [M.MAVLink_statustext_message(severity, raw)]
-    _text_id = _text_id % 65535 + 1
-    chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
-    if len(chunks[-1]) == 50:
-        chunks.append(b"")
-    return [M.MAVLink_statustext_message(severity, c, _text_id, k) for k, c in enumerate(chunks)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -677,6 +662,8 @@ class MissionHost(Protocol):
 
     def statustext(self, severity: int, text: str) -> None: ...
 
+    def report_refusal(self, link: Any, category: str, text: str) -> None: ...
+
 
 @dataclass
 class _Upload:
@@ -727,10 +714,8 @@ class MissionManager:
 
     def _refuse(self, link: Any, partner: tuple[int, int], refusal: Refusal, mtype: int) -> None:
         self.counts["refused"] += 1
-        log.warning("mission refused (%s): %s", refusal.result_name, refusal.reason)
         self._ack(link, partner, refusal.result, mtype)
-        for text in statustexts(M.MAV_SEVERITY_WARNING, f"Mission rejected: {refusal.reason}"):
-            link.send(text)
+        self.host.report_refusal(link, "mission", f"Mission rejected: {refusal.reason}")
 
     # ------------------------------------------------------------------ the loop
 
@@ -807,8 +792,7 @@ class MissionManager:
             self._ack(link, partner, M.MAV_MISSION_ACCEPTED, mtype)
         elif kind == "MISSION_SET_CURRENT":
             if not self.executor.set_current(int(msg.seq)):
-                for text in statustexts(M.MAV_SEVERITY_WARNING, f"mission: no item {msg.seq}"):
-                    link.send(text)
+                self.host.report_refusal(link, "mission", f"mission: no item {msg.seq}")
             link.send(self.mission_current())
         elif kind == "MISSION_ACK":
             up = self._upload

@@ -150,14 +150,14 @@ def _decode_id(raw: object) -> str:
 class ParamProtocol:
     """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET over a registry.
 
-    ``handle(msg)`` returns the messages to send back (PARAM_VALUE, STATUSTEXT) on the link the
-    request came from; an unknown parameter is answered with a STATUSTEXT only (a PARAM_VALUE
-    would name a parameter that does not exist).
+    ``handle(msg)`` returns the PARAM_VALUEs to send back on the link the request came from and
+    the reason of a refusal (None if none), which the caller reports (STATUSTEXT, log; the
+    autopilot limits their rate). A refused PARAM_SET echoes the value in force; an unknown
+    parameter gets no PARAM_VALUE (it would name a parameter that does not exist).
     """
 
-    def __init__(self, registry: ParamRegistry, statustext: Callable[[int, str], object]) -> None:
+    def __init__(self, registry: ParamRegistry) -> None:
         self.registry = registry
-        self._statustext = statustext
 
     def param_value(self, name: str) -> mavlink2.MAVLink_param_value_message:
         """PARAM_VALUE of one parameter."""
@@ -169,38 +169,34 @@ class ParamProtocol:
             self.registry.index(name),
         )
 
-    def handle(self, msg: object) -> list[object]:
-        """Answer one parameter message; other messages give an empty list."""
+    def handle(self, msg: object) -> tuple[list[object], str | None]:
+        """Answer one parameter message: (PARAM_VALUEs, refusal reason or None); other
+        messages give ([], None)."""
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST":
-            return [self.param_value(n) for n in self.registry.names()]
+            return [self.param_value(n) for n in self.registry.names()], None
         if kind == "PARAM_REQUEST_READ":
             name = _decode_id(msg.param_id)
             if msg.param_index >= 0:
                 names = self.registry.names()
                 if msg.param_index >= len(names):
-                    return [self._warn(f"param index {msg.param_index} out of range")]
+                    return [], f"param index {msg.param_index} out of range"
                 name = names[msg.param_index]
             if name not in self.registry:
-                return [self._warn(f"unknown parameter {name}")]
-            return [self.param_value(name)]
+                return [], f"unknown parameter {name}"
+            return [self.param_value(name)], None
         if kind == "PARAM_SET":
             name = _decode_id(msg.param_id)
             if name not in self.registry:
-                return [self._warn(f"unknown parameter {name}")]
+                return [], f"unknown parameter {name}"
             if msg.param_type != REAL32:
-                return [
-                    self.param_value(name),
-                    self._warn(f"{name}: type {msg.param_type} refused, REAL32 expected"),
-                ]
+                return [self.param_value(name)], (
+                    f"{name}: type {msg.param_type} refused, REAL32 expected"
+                )
             old = self.registry.get(name)
             reason = self.registry.set(name, float(msg.param_value))
             if reason is not None:
-                log.warning("PARAM_SET refused: %s", reason)
-                return [self.param_value(name), self._warn(f"refused: {reason}")]
+                return [self.param_value(name)], f"refused: {reason}"
             log.info("param %s: %g -> %g", name, old, self.registry.get(name))
-            return [self.param_value(name)]
-        return []
-
-    def _warn(self, text: str) -> object:
-        return self._statustext(mavlink2.MAV_SEVERITY_WARNING, text)
+            return [self.param_value(name)], None
+        return [], None

@@ -29,7 +29,7 @@ __all__ = [
     "home_position",
     "local_position_ned",
     "servo_output_raw",
-    "statustext",
+    "statustexts",
     "sys_status",
     "vfr_hud",
 ]
@@ -298,9 +298,23 @@ def autopilot_version(uid: int = 0x5A0C_E200_0000_0001) -> object:
     )
 
 
-def statustext(severity: int, text: str) -> object:
-    """STATUSTEXT (at most 50 characters are sent)."""
-    return mavlink2.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace"))
+_text_id = 0  # STATUSTEXT.id of the last chunked text
+
+
+def statustexts(severity: int, text: str) -> list[object]:
+    """STATUSTEXT of any length: one message, or MAVLink 2 chunks of 50 characters (as PX4
+    sends a long text: the same ``id``, ``chunk_seq`` 0, 1, ...; a chunk shorter than 50
+    characters, an empty one if need be, ends the text). Non-ASCII characters become '?'."""
+    global _text_id
+    raw = text.encode("ascii", "replace")
+    if len(raw) <= 50:
+        return [mavlink2.MAVLink_statustext_message(severity, raw)]
+    _text_id = _text_id % 65535 + 1
+    chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
+    if len(chunks[-1]) == 50:
+        chunks.append(b"")
+    return [mavlink2.MAVLink_statustext_message(severity, c, _text_id, k)
+            for k, c in enumerate(chunks)]  # fmt: skip
 
 
 class StreamClock:

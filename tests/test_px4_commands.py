@@ -1,0 +1,118 @@
+"""PX4's commands as a ground station sends them, against the real ``hil-fc`` (and
+``hil-plant`` in real time), from a real socket: bad values refused with the right ACK, a
+flood of them costing a bounded number of STATUSTEXT and log lines; the handshake; take-off
+altitudes; HOME_POSITION; the parameter set.
+
+One vehicle for the module (start-up and take-off cost seconds), hovering at 3 m.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from hil.autopilot import rate_limit
+from hil.wire import mavlink2
+from tests.test_streams import capture, interval_command, measured_rates, vehicle
+
+pytestmark = pytest.mark.timeout(120)
+M = mavlink2
+ACCEPTED, DENIED, UNSUPPORTED = (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED,
+                                 M.MAV_RESULT_UNSUPPORTED)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def fc(tmp_path_factory, paper_gains):
+    with vehicle(tmp_path_factory.mktemp("px4cmd"), paper_gains[1], realtime=True) as client:
+        yield client
+
+
+# ----------------------------------------------------------------------------- intervals
+
+
+def test_bad_message_intervals_are_refused_and_stop_nothing(fc):
+    """MAVLink's SET_MESSAGE_INTERVAL: -1 stops a stream, 0 restores its default, > 0 is the
+    interval; any other negative, NaN, or a value MESSAGE_INTERVAL cannot hold is DENIED and
+    changes nothing. HEARTBEAT cannot be changed (PX4 refuses it too): without it every
+    station on the link would count the vehicle lost."""
+    set_, get = M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL
+    hb, att = M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_ATTITUDE
+    for msg_id, value in [(hb, -1), (hb, -5), (hb, 5e6), (att, -5), (att, -1e9), (att, math.nan),
+                          (att, math.inf), (att, 1e30), (att, 2.2e9)]:  # fmt: skip
+        assert interval_command(fc, set_, msg_id, value)[0] == DENIED, (msg_id, value)
+    assert interval_command(fc, set_, 1e7, 1000)[0] == DENIED  # beyond MAVLink 2's 24-bit ids
+    assert interval_command(fc, set_, 1.5, 1000)[0] == DENIED
+    assert interval_command(fc, get, hb) == (ACCEPTED, 1_000_000)
+    assert interval_command(fc, get, att) == (ACCEPTED, 20_000)
+    assert interval_command(fc, set_, hb, 0)[0] == ACCEPTED  # "the default": what it is
+    rates = measured_rates(capture(fc, wall_s=3.0), "wall")
+    assert rates["ATTITUDE"] == pytest.approx(50.0, rel=0.02)
+
+
+def test_a_flood_of_bad_commands_costs_bounded_texts_and_log_lines(fc):
+    """About 3000 refused requests in 3 s from a real socket: each is answered, but the
+    STATUSTEXTs and WARNING lines that say why come at most 3 a second per kind, then a
+    count of those held back; HEARTBEAT and ATTITUDE keep coming throughout."""
+    fc.pump(0.3)
+    log_path = fc.fc_log
+    lines_before = len(log_path.read_text().splitlines())
+    mav = fc.m.mav
+    nan = math.nan
+    bad = [
+        lambda: mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 0, -1, 0, 0, 0,
+                                      0, 0),  # fmt: skip
+        lambda: mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 30, -7, 0, 0, 0,
+                                      0, 0),  # fmt: skip
+        lambda: mav.command_long_send(1, 1, 31337, 0, 0, 0, 0, 0, 0, 0, 0),
+        lambda: mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 7, 0, 0, 0, 0,
+                                      0, 0),  # fmt: skip
+        lambda: mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, nan, nan, nan, nan, 91.0,
+                                      0, nan),  # fmt: skip
+        lambda: mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32),
+        lambda: mav.mission_set_current_send(1, 1, 999),
+    ]
+    sent = 0
+    t0 = time.monotonic()
+    records = []
+    while time.monotonic() - t0 < 3.0:
+        for _ in range(30):
+            bad[sent % len(bad)]()
+            sent += 1
+        records += capture(fc, wall_s=0.01)
+    records += capture(fc, wall_s=2.5)  # the flood's end: the counts of what was held back
+    texts = [m.text for _, _, m in records if m.get_type() == "STATUSTEXT"]
+    acks = [m for _, _, m in records if m.get_type() == "COMMAND_ACK"]
+    beats = [t for t, _, m in records if m.get_type() == "HEARTBEAT" and t - t0 < 3.0]
+    attitude = [t for t, _, m in records if m.get_type() == "ATTITUDE" and t - t0 < 3.0]
+    new_lines = log_path.read_text().splitlines()[lines_before:]
+    warnings = [line for line in new_lines if "WARNING" in line]
+    print(f"flood: {sent} sent, {len(acks)} COMMAND_ACK, {len(texts)} STATUSTEXT, "
+          f"{len(warnings)} WARNING lines of {len(new_lines)}, {len(beats)} HEARTBEAT")
+    n_commands = sum(1 for k in range(sent) if k % len(bad) < 5)
+    assert len(acks) >= 0.95 * n_commands, "every command is answered"
+    # 3 kinds with texts (command, param, mission) and one without (interval), 3 a second
+    # each over about 5.5 s, plus the counts of those held back
+    assert sent > 2000 and len(texts) <= 3 * 3 * 6 + 3 * 6, texts
+    assert len(warnings) <= 4 * 3 * 6 + 4 * 6, warnings[:20]
+    assert any("more suppressed" in t or "refusals suppressed" in t for t in texts), texts
+    assert any("refusals suppressed" in line for line in warnings)
+    gaps = [b - a for a, b in zip(beats, beats[1:], strict=False)]
+    assert len(beats) >= 2 and max(gaps) < 1.3, beats
+    assert len(attitude) >= 0.9 * 50 * 3.0
+    assert interval_command(fc, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0) == (ACCEPTED, 1_000_000)
+
+
+def test_report_limiter_counts_what_it_holds_back():
+    lim = rate_limit.ReportLimiter(period_s=1.0, burst=2)
+    assert [lim.allow("a", 0.0), lim.allow("a", 0.1), lim.allow("a", 0.2)] == [0, 0, None]
+    assert lim.allow("b", 0.3) == 0  # kinds apart
+    assert lim.allow("a", 0.5) is None and lim.due(0.9) == []
+    assert lim.due(1.05) == [("a", 2)]  # the flood is over: its count once
+    assert lim.due(3.0) == []
+    assert lim.allow("a", 3.0) == 0
+    lim.allow("a", 3.1)
+    assert lim.allow("a", 3.2) is None
+    assert lim.allow("a", 4.1) == 1  # the next report carries the count
+    assert lim.suppressed == 3
