@@ -236,3 +236,57 @@ def test_signed_station_commands_while_unsigned_and_unlisted_ones_are_refused(
     for leak in (KEY.hex(), KEY.hex().upper(), repr(KEY)[2:-1]):
         assert leak not in text, "the key appears in the log"
     assert names and not any("KEY" in n or "SIGN" in n for n in names), names
+
+
+@pytest.fixture(scope="module")
+def gains_file(request) -> str:
+    """$SAUCER_GAINS if it names a file, else the paper design's gains (the session's)."""
+    path = os.environ.get("SAUCER_GAINS")
+    if path and Path(path).is_file():
+        return path
+    return str(request.getfixturevalue("paper_gains")[1])
+
+
+def test_a_signed_arm_captured_before_an_fc_restart_is_refused_after_it(tmp_path, gains_file):
+    """hil-fc keeps its replay timestamps beside the key (written at exit), so a signed frame
+    recorded before a restart is a replay after it; the station's new frames still work."""
+    key_file = tmp_path / "ground.key"
+    key_file.write_bytes(KEY)
+    key_file.chmod(0o600)
+    env = {"SAUCER_GAINS": gains_file}
+    port, gport = free_port(), free_port(UDP)
+    station = _Gcs(gport, 255, KEY)
+    fc_args = ["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--truth", "--signing-key",
+               str(key_file), "--gcs", f"udpout:127.0.0.1:{gport}"]
+
+    def arm_ack(frame: bytes):
+        station.m.write(frame)
+        return station.pump(2, lambda m: m.get_type() == "COMMAND_ACK" and m.command == 400)
+
+    with process(["hil-plant", "--link", f"tcpin:127.0.0.1:{port}", "--duration", "120"], env,
+                 tmp_path / "plant.log"):  # fmt: skip
+        with process(fc_args, env, tmp_path / "fc1.log"):
+            assert station.pump(60, lambda m: m.get_type() == "HEARTBEAT"), "no heartbeat"
+            station.pump(20, lambda m: station.ready)
+            arm = MAV.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            captured = bytes(arm.pack(station.m.mav))  # what an eavesdropper records
+            first = arm_ack(captured)
+            disarmed = station.command(400, 0.0)
+        state = list(tmp_path.glob("ground.key.*.signing-state.json"))
+        station.m.clients.clear()  # answer the new hil-fc only
+        with process(fc_args, env, tmp_path / "fc2.log"):
+            assert station.pump(60, lambda m: m.get_type() == "HEARTBEAT"), "no heartbeat"
+            station.pump(20, lambda m: station.ready)
+            replayed = arm_ack(captured)
+            armed = station.pump(1.0, lambda m: m.get_type() == "HEARTBEAT"
+                                 and m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+            fresh = station.command(400, 1.0)  # the station's own new frames are taken
+            station.command(400, 0.0)
+    assert first is not None and first.result == MAV.MAV_RESULT_ACCEPTED, first
+    assert disarmed is not None and disarmed.result == MAV.MAV_RESULT_ACCEPTED
+    assert len(state) == 1, "no signing state beside the key"
+    assert replayed is not None and replayed.result == MAV.MAV_RESULT_DENIED, replayed
+    assert armed is None, "the replayed ARM armed the vehicle"
+    assert any("bad signature" in t for t in station.texts), station.texts
+    assert fresh is not None and fresh.result == MAV.MAV_RESULT_ACCEPTED, fresh
+    assert "signing state of 1 stream(s)" in (tmp_path / "fc2.log").read_text()
