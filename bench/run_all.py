@@ -20,7 +20,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
 BENCHES = ("bench_plant", "bench_estimator", "bench_synthesis", "bench_campaign", "bench_cycle",
-           "bench_hil")
+           "bench_hil", "bench_parser")
 
 
 def _flatten(prefix: str, obj, rows: list) -> None:

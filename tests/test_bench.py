@@ -16,9 +16,11 @@ def test_every_benchmark_runs_small(tmp_path):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     res = json.loads(out.read_text())
     for name in ("bench_plant", "bench_estimator", "bench_synthesis", "bench_campaign",
-                 "bench_cycle", "bench_hil"):
+                 "bench_cycle", "bench_hil", "bench_parser"):
         assert "error" not in res[name], res[name]
     assert res["bench_plant"]["single_steps_per_s"] > 0
     assert res["bench_estimator"]["update_imu_us"] > 0
     assert res["bench_hil"]["lockstep"]["real_time_factor"] > 0
     assert res["bench_cycle"]["truth"]["flew"] and res["bench_cycle"]["estimator"]["flew"]
+    assert res["bench_parser"]["0xfd"]["ratio"] > 0
+    assert res["bench_parser"]["frames_10pct_corrupt"]["by_size"]["32768"]["frames"] > 0
