@@ -5,48 +5,66 @@ Plant, all states measured, static state feedback ``u = K x``::
     dx/dt = A x + Bw w + B2 u
     z     = Cz x + Dzw w + Dzu u
 
-Each design searches a Lyapunov matrix X > 0 and W = K X, so that every condition is an LMI,
-and returns K = W X^-1 (paper eq. 31).  The conditions used (paper §IV.C, eq. 28-31):
+Every matrix argument may be a list with one matrix per vertex of an uncertainty polytope (or
+one matrix shared by all vertices); the guarantees then hold on the convex hull of the
+vertices, because every LMI is affine in the plant data.  Two Lyapunov forms
+(``lyapunov=``):
 
-* H-infinity, bounded real lemma: ||T_zw||_inf < gamma if
-  ``[[He(A X + B2 W), Bw, (Cz X + Dzu W)^T], [Bw^T, -gamma I, Dzw^T],
-  [Cz X + Dzu W, Dzw, -gamma I]] < 0``.
-  The mixed design uses the form with blocks -beta I and -(gamma^2 / beta) I (default beta = 1,
-  in which X also bounds the Gramian; beta = gamma is the paper's form, see `mixed_h2_hinf`).
-* H2: ||T_zw||_2 < gamma2 if ``[[He(A X + B2 W), Bw], [Bw^T, -I]] < 0`` (the Schur form of
-  ``A X + B2 W + (.)^T + Bw Bw^T < 0``, affine in the data so it extends to a polytope),
-  ``[[Z, Cz X + Dzu W], [(.)^T, X]] >= 0`` and ``trace(Z) < gamma2^2`` (needs Dzw = 0).
-* Robust (polytopic): every matrix argument may be a list with one matrix per vertex of an
-  uncertainty polytope (or one matrix shared by all vertices).  One common X is used for all
-  vertices (quadratic stability), and because every LMI is affine in the plant data the
-  guarantees hold on the whole convex hull of the vertices, not just at the vertices.  For an
-  uncertainty box the vertices are its corners (`box_corners`) provided the plant matrices are
-  affine in the uncertain parameters (use e.g. 1/J rather than J as the parameter).
-* Pole region (Chilali & Gahinet 1996), on the same common X, with M = A X + B2 W:
-  alpha-stability ``M + M^T + 2 alpha X < 0`` puts every closed-loop pole in Re(s) < -alpha;
-  the cone ``[[sin t (M + M^T), cos t (M - M^T)], [cos t (M^T - M), sin t (M + M^T)]] < 0``
-  puts them in the sector of half-angle t about the negative real axis (damping >= cos t).
-* Gain bound: ``[[X, W^T], [W, m I]] >= 0``, ``X >= s I``, ``m <= k_max^2 s`` imply
-  K X K^T <= m I and X >= s I, hence ||K||_2 <= sqrt(m / s) <= k_max.
+* ``"common"`` (the paper's eq. 30): one Lyapunov matrix X > 0 for every vertex and every
+  objective, W = K X, K = W X^-1 (quadratic stability).  The LMIs (blocks of the disturbance
+  eliminated by Schur complements, so each LMI is as small as it can be):
 
-Strict inequalities are imposed with a margin ``<= -eps I`` scaled to the data.  After solving,
-every result is checked independently of the LMIs: the LMIs are re-evaluated at the returned
-point, the closed loop of every vertex is tested for stability, its H-infinity norm
-(`controller.norms.hinf_norm`, Hamiltonian based) and H2 norm (Gramian) are compared with the
-guaranteed bounds, and the pole region and gain bound are verified.  Any failure raises a
-subclass of `SynthesisError`.
+  - bounded real lemma, ||T_zw||_inf < gamma:
+    ``[[He(A X + B2 W) + Bw Bw^T / b, (Cz X + Dzu W)^T + Bw Dzw^T / b],
+    [(.)^T, Dzw Dzw^T / b - (gamma^2 / b) I]] < 0`` (b = `hinf_scaling`, 1 by default; b =
+    gamma is the paper's -gamma1 I form);
+  - H2, ||T_zw||_2^2 < trace(Cx X Cx^T) + trace Z:  ``He(A X + B2 W) + Bw Bw^T < 0`` and
+    ``[[Z, Cu X + Du W], [(.)^T, X]] >= 0`` (Cx: the output rows without input, Cu, Du: the
+    others; Dzw = 0);
+  - pole region (Chilali & Gahinet 1996): ``He(A X + B2 W + alpha X) < 0`` (Re s < -alpha)
+    and the damping cone ``[[s He(M), c (M - M^T)], [c (M^T - M), s He(M)]] < 0``,
+    M = A X + B2 W, s = sin t, c = cos t (half-angle t);
+  - gain bound: ``[[X, W^T], [W, k^2 s I]] >= 0``, ``X >= s I``  =>  ||K||_2 <= k.
+
+* ``"vertex"`` (extended LMIs, beyond the paper): a symmetric slack G > 0 with W = K G,
+  K = W G^-1, and each performance constraint at each vertex its own Lyapunov matrix X_i,
+  tied to G through the extended LMI of Apkarian, Tuan and Bernussou (2001) (see
+  `controller.lmi.Design.lyapunov_lmi`)::
+
+      [[Q + He(U G_j V^T),  V X_i - V G_j^T + eps U G_j], [(.)^T, -eps He(G_j)]] < 0,
+
+  whose projection is the common-form LMI Q + He(U X_i V^T) < 0, and
+  ``[[Z, Cu G_j + Du W_j], [(.)^T, G_j + G_j^T - X_i]] >= 0`` for H2 (de Oliveira, Bernussou
+  and Geromel 1999).  G_j = G T_j with a constant T_j per constraint ("re-centring"): the
+  design starts from the common-form optimum (T_j = I, which the extended LMIs contain for a
+  small eps) and re-solves `refine` times with T_j = G^-1 X_j of the previous solution, so
+  that each channel's slack sits at its own Lyapunov matrix; every iterate is a valid
+  certificate and the best is returned.  The pole region and gain bound are imposed on G
+  in the common form (G is a Lyapunov matrix for them).
+
+Conditioning: before the LMIs are built the states and inputs are scaled, x = Tx x~,
+u = Su u~ (powers of two: each state in the unit its performance outputs weigh as one, each
+input giving Tx^-1 B2 a unit column); the gain bound and
+control-size LMIs are written for the gain in the original units.  The result reports the
+condition numbers of the returned matrix with and without this scaling.  The LMIs are
+assembled straight into Clarabel's conic form (`controller.lmi`), strict inequalities with a
+margin ``<= -eps I`` scaled to the data.
+
+After solving, every result is checked independently of the LMIs: the LMIs are re-evaluated
+at the returned point, the closed loop of every vertex is tested for stability, its
+H-infinity norm (`controller.norms.hinf_norm`, Hamiltonian based) and H2 norm (Gramian) are
+compared with the guaranteed bounds, and the pole region and gain bound are verified.  Any
+failure raises a subclass of `SynthesisError`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 
-import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -95,7 +113,8 @@ class SynthesisResult:
     K : ndarray, shape (m, n)
         State-feedback gain, u = K x.
     X : ndarray, shape (n, n)
-        Common Lyapunov matrix of the LMIs (X > 0), K = W X^-1.
+        The gain's matrix in the original coordinates: the common Lyapunov matrix X > 0
+        (``lyapunov="common"``) or the symmetric slack G > 0 (``"vertex"``), K = W X^-1.
     kind : str
         ``"hinf"``, ``"h2"`` or ``"mixed"``.
     gamma_inf_bound : float or None
@@ -131,6 +150,20 @@ class SynthesisResult:
         For `hinf_state_feedback` with ``gamma=None``: the optimal LMI level (= gamma_inf_bound).
     hinf_scaling : float or None
         For `mixed_h2_hinf`: the bounded-real-lemma scaling beta used.
+    lyapunov : str
+        ``"common"`` or ``"vertex"`` (see the module docstring).
+    slack : float or None
+        eps of the extended LMIs (s, in the scaled coordinates); None for the common form.
+    iterations : int
+        Clarabel's interior-point iterations of the returned solve.
+    solves : int
+        Conic solves the design took (the vertex form: 1 + its re-centring steps).
+    common_bound : float or None
+        For the vertex form: the bound the common form reached on the same problem (its first
+        step), for comparison.
+    conditioning : dict
+        ``cond_X_scaled`` and ``cond_X_unscaled`` (condition numbers of the returned X or G in
+        the scaled and the original coordinates), ``state_scaling`` and ``input_scaling``.
     """
 
     K: Matrix
@@ -151,6 +184,12 @@ class SynthesisResult:
     solver_time: float
     gamma_inf_lmi_optimum: float | None = field(default=None)
     hinf_scaling: float | None = field(default=None)
+    lyapunov: str = field(default="common")
+    slack: float | None = field(default=None)
+    iterations: int = field(default=0)
+    solves: int = field(default=1)
+    common_bound: float | None = field(default=None)
+    conditioning: dict = field(default_factory=dict)
 
     @property
     def n_vertices(self) -> int:
@@ -269,8 +308,16 @@ def box_corners(bounds: Mapping[str, tuple[float, float]]) -> list[dict[str, flo
 
 
 # --------------------------------------------------------------------------------------------
-# LMI construction
+# Options
 # --------------------------------------------------------------------------------------------
+
+#: Default eps of the extended LMIs, in units of the scaled plant's time scale (see _slack).
+SLACK_FACTOR = 0.03
+#: A minimal level that gives no usable gain is designed again this much (relative) above.
+LEVEL_RETRY = 1e-3
+#: Default number of re-centring steps of the vertex form.
+REFINE_STEPS = 4
+LYAPUNOV_FORMS = (lmi.COMMON, lmi.VERTEX)
 
 
 def _check_options(alpha: float | None, cone_deg: float | None, gain_bound: float | None) -> None:
@@ -282,8 +329,26 @@ def _check_options(alpha: float | None, cone_deg: float | None, gain_bound: floa
             raise ValueError(f"cone_deg must be in (0, 90) degrees; got {cone_deg!r}")
 
 
-def _constraints_text(alpha, cone_deg, gain_bound, n_vertices) -> str:
+def _check_form(lyapunov: str, slack: float | None, refine: int) -> None:
+    if lyapunov not in LYAPUNOV_FORMS:
+        raise ValueError(f"lyapunov must be one of {LYAPUNOV_FORMS}; got {lyapunov!r}")
+    check_positive(slack, "slack")
+    if isinstance(refine, bool) or not isinstance(refine, int) or refine < 0:
+        raise ValueError(f"refine must be a non-negative integer; got {refine!r}")
+
+
+def _check_solver(solver: str) -> str:
+    if not isinstance(solver, str) or solver.upper() != "CLARABEL":
+        raise ValueError(
+            f"solver must be 'CLARABEL' (the LMIs are assembled for Clarabel directly); "
+            f"got {solver!r}"
+        )
+    return "CLARABEL"
+
+
+def _constraints_text(alpha, cone_deg, gain_bound, n_vertices, lyapunov) -> str:
     parts = [f"{n_vertices} vertex plant(s)" if n_vertices > 1 else "a single plant"]
+    parts.append(f"{lyapunov} Lyapunov form")
     if alpha is not None:
         parts.append(f"alpha={alpha:g} 1/s")
     if cone_deg is not None:
@@ -291,6 +356,59 @@ def _constraints_text(alpha, cone_deg, gain_bound, n_vertices) -> str:
     if gain_bound is not None:
         parts.append(f"||K|| <= {gain_bound:g}")
     return ", ".join(parts)
+
+
+# --------------------------------------------------------------------------------------------
+# Scaling
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Scaling:
+    """x = Tx x~, u = Su u~ (diagonal): the plant the LMIs see is better conditioned."""
+
+    tx: np.ndarray
+    su: np.ndarray
+
+    def vertex(self, v: lmi.Vertex) -> lmi.Vertex:
+        ti, t, s = 1.0 / self.tx, self.tx, self.su
+
+        def ch(c: lmi.Channel | None) -> lmi.Channel | None:
+            if c is None:
+                return None
+            return lmi.Channel(ti[:, None] * c.Bw, c.Cz * t[None, :], c.Dzw, c.Dzu * s[None, :])
+
+        return lmi.Vertex(ti[:, None] * v.A * t[None, :], ti[:, None] * v.B2 * s[None, :],
+                          ch(v.hinf), ch(v.h2))
+
+    def gain(self, K_scaled: Matrix) -> Matrix:
+        return self.su[:, None] * K_scaled / self.tx[None, :]
+
+    def lyapunov(self, X_scaled: Matrix) -> Matrix:
+        return self.tx[:, None] * X_scaled * self.tx[None, :]
+
+
+def _scaling(v: lmi.Vertex) -> _Scaling:
+    """Powers of two from the first vertex: each state in the unit its performance outputs
+    weigh as one (Tx_j = 1 / the largest column norm of the Cz matrices), each input so that
+    its column of Tx^-1 B2 Su has unit norm.  Powers of two add no rounding; norms and poles
+    are unchanged."""
+    n, m = v.B2.shape
+    weights = np.zeros(n)
+    for ch in (v.hinf, v.h2):
+        if ch is not None:
+            weights = np.maximum(weights, np.linalg.norm(ch.Cz, axis=0))
+    tx = np.where(weights > 0.0, 1.0 / np.where(weights > 0.0, weights, 1.0), 1.0)
+    tx = 2.0 ** np.round(np.log2(tx))
+    cols = np.linalg.norm(v.B2 / tx[:, None], axis=0)
+    su = np.where(cols > 0.0, 2.0 ** -np.round(np.log2(np.where(cols > 0.0, cols, 1.0))), 1.0)
+    return _Scaling(tx, su)
+
+
+def _slack(vertices: list[lmi.Vertex], K: Matrix, factor: float) -> float:
+    """eps = factor / (spectral radius of the closed loop of the first vertex), in s."""
+    rho = float(np.max(np.abs(np.linalg.eigvals(vertices[0].A + vertices[0].B2 @ K))))
+    return factor / max(rho, 1e-6)
 
 
 # --------------------------------------------------------------------------------------------
@@ -304,33 +422,189 @@ def _closed_loop(
     return v.A + v.B2 @ K, ch.Bw, ch.Cz + ch.Dzu @ K, ch.Dzw
 
 
-def _finish(
-    prob: lmi.LmiProblem,
+@dataclass
+class _Solved:
+    """One solve of the LMIs (scaled coordinates)."""
+
+    design: lmi.Design
+    named: dict
+    sol: lmi.Solution
+    bound: float
+    K: Matrix  # scaled coordinates
+
+    def matrix(self, name: str) -> Matrix:
+        return self.design.prob.value(name, self.sol.y)
+
+
+def _bound(kind: str, gamma: float | None, gamma2: float | None, s: _Solved) -> float:
+    prob, y = s.design.prob, s.sol.y
+    if kind == "hinf":
+        if gamma is not None:
+            return float(gamma)
+        return math.sqrt(max(float(prob.value(s.named["level"], y)[0, 0]), 0.0))
+    if kind == "h2" and gamma2 is not None:
+        return float(gamma2)
+    return math.sqrt(max(float(prob.value(s.named["h2"], y)[0, 0]), 0.0))
+
+
+def _solve_once(vertices, kind, opts, context, recentre, *, diagnose=True) -> _Solved:
+    d, objective, named = lmi.design_lmis(vertices, kind, recentre=recentre, **opts)
+    level = None
+    if kind == "hinf" and opts["gamma"] is not None:
+        level = ("gamma", float(opts["gamma"]))
+    elif kind == "h2" and opts["gamma2"] is not None:
+        level = ("gamma2", float(opts["gamma2"]))
+    elif kind == "mixed":
+        level = ("gamma_inf", float(opts["gamma"]))
+    free = {**opts, "gamma": None, "gamma2": None}
+
+    def minimal(o: dict) -> float | None:
+        def build():
+            dd, _, nn = lmi.design_lmis(vertices, kind, **o)
+            return dd.prob, nn["level"]
+
+        best = lmi.minimal_level(build)
+        return None if best is None else math.sqrt(max(best, 0.0))
+
+    def diag() -> float | None:
+        return minimal(free)
+
+    def unconstrained() -> float | None:
+        return minimal({**free, "alpha": None, "cone_deg": None, "gain_bound": None})
+
+    options = (opts["alpha"], opts["cone_deg"], opts["gain_bound"]) != (None, None, None)
+    sol = lmi.solve_lmis(d.prob, objective, context, level=level if diagnose else None,
+                         diagnose=diag if diagnose else None,
+                         unconstrained=unconstrained if (options and diagnose) else None)
+    lmi.check_lmis(d.prob, sol.y, context)
+    Y = d.prob.value(d.Y, sol.y)
+    W = d.prob.value(d.W, sol.y)
+    K = np.linalg.solve(Y.T, W.T).T
+    if not np.all(np.isfinite(K)):
+        raise SolverInaccurateError(f"{context}: K = W X^-1 is not finite (X is singular)")
+    s = _Solved(d, named, sol, 0.0, K)
+    s.bound = _bound(kind, opts["gamma"], opts["gamma2"], s)
+    return s
+
+
+def _recentre(s: _Solved, n_vertices: int, kind: str) -> dict[tuple[str, str], np.ndarray]:
+    """T_j = G^-1 X_j of a solve, per channel and vertex (T = I after a common-form solve)."""
+    Y = s.matrix("G") if s.design.lyapunov == lmi.VERTEX else s.matrix("X")
+    out = {}
+    for i in range(n_vertices):
+        for group, name in (("hinf", f"X_inf ({i})"), ("h2", f"X_2 ({i})")):
+            if name in s.design.prob.names:
+                out[(group, f"vertex {i}")] = np.linalg.solve(Y, s.matrix(name))
+            elif s.design.lyapunov == lmi.COMMON and (
+                    (group == "hinf" and kind in ("hinf", "mixed"))
+                    or (group == "h2" and kind in ("h2", "mixed"))):
+                out[(group, f"vertex {i}")] = np.eye(Y.shape[0])
+    return out
+
+
+def _synthesize(
     vertices: list[lmi.Vertex],
-    *,
     kind: str,
-    gamma_inf_bound: float | None,
-    gamma2_bound: float | None,
+    *,
+    gamma: float | None,
+    gamma2: float | None,
+    hinf_scaling: float | None,
     alpha: float | None,
     cone_deg: float | None,
     gain_bound: float | None,
-    solver: str,
-    status: str,
-    solve_time: float,
-    solver_time: float,
+    lyapunov: str,
+    slack: float | None,
+    refine: int,
     check_rtol: float,
     context: str,
-    gamma_inf_lmi_optimum: float | None = None,
-    hinf_scaling: float | None = None,
+    retry_free: bool = False,
+    optimum: float | None = None,
 ) -> SynthesisResult:
-    """Form K = W X^-1 and check it independently of the LMIs; build the result."""
-    lmi.check_lmis(prob, context)
-    X = np.array(prob.X.value, dtype=float)
-    X = (X + X.T) / 2.0
-    K = np.linalg.solve(X, np.array(prob.W.value, dtype=float).T).T
-    if not np.all(np.isfinite(K)):
-        raise SolverInaccurateError(f"{context}: K = W X^-1 is not finite (X is singular)")
+    start = time.perf_counter()
+    scaling = _scaling(vertices[0])
+    scaled = [scaling.vertex(v) for v in vertices]
+    opts = {"gamma": gamma, "gamma2": gamma2, "hinf_scaling": hinf_scaling, "alpha": alpha,
+            "cone_deg": cone_deg, "gain_bound": gain_bound, "lyapunov": lmi.COMMON,
+            "slack": 1.0, "scaling": (scaling.tx, scaling.su)}
+    first = _solve_once(scaled, kind, opts, context, None)
+    best, solves, solver_time = first, 1, first.sol.solver_time
+    if lyapunov == lmi.VERTEX:
+        eps = float(slack) if slack is not None else _slack(scaled, first.K, SLACK_FACTOR)
+        opts = {**opts, "lyapunov": lmi.VERTEX, "slack": eps}
+        current = first
+        fixed = (kind == "hinf" and gamma is not None) or (kind == "h2" and gamma2 is not None)
+        for _ in range(refine):
+            try:
+                nxt = _solve_once(scaled, kind, opts, context,
+                                  _recentre(current, len(scaled), kind), diagnose=False)
+            except SynthesisError:
+                break  # every iterate so far is a valid certificate: keep the best
+            solves += 1
+            solver_time += nxt.sol.solver_time
+            stalled = nxt.bound > current.bound * (1.0 - 1e-3)
+            if fixed or nxt.bound < best.bound:
+                best = nxt
+            current = nxt
+            if stalled and not fixed:
+                break
+    try:
+        result = _finish(best, vertices, scaling, kind=kind, alpha=alpha, cone_deg=cone_deg,
+                         gain_bound=gain_bound, check_rtol=check_rtol, context=context,
+                         gamma=gamma, gamma2=gamma2)
+    except SynthesisError:
+        # A minimal level whose optimum is not attained (the gains grow without bound) can
+        # end at a point whose K = W X^-1 is useless: design again at a level just above the
+        # optimum found, where the control-size objective has an attained optimum.
+        key = {"hinf": "gamma", "h2": "gamma2"}.get(kind)
+        if key is None or (gamma if key == "gamma" else gamma2) is not None or retry_free:
+            raise
+        level = best.bound * (1.0 + LEVEL_RETRY)
+        return _synthesize(vertices, kind, **{"gamma": gamma, "gamma2": gamma2, key: level},
+                           hinf_scaling=hinf_scaling, alpha=alpha, cone_deg=cone_deg,
+                           gain_bound=gain_bound, lyapunov=lyapunov, slack=slack,
+                           refine=refine, check_rtol=check_rtol, context=context,
+                           retry_free=True, optimum=best.bound)
+    cond_scaled = float(np.linalg.cond(best.matrix("G" if best.design.lyapunov == lmi.VERTEX
+                                                   else "X")))
+    return replace(
+        result,
+        solve_time=time.perf_counter() - start,
+        solver_time=solver_time,
+        lyapunov=lyapunov,
+        slack=best.design.slack if best.design.lyapunov == lmi.VERTEX else None,
+        iterations=best.sol.iterations,
+        solves=solves,
+        common_bound=first.bound if lyapunov == lmi.VERTEX else None,
+        hinf_scaling=hinf_scaling if kind == "mixed" else None,
+        gamma_inf_lmi_optimum=result.gamma_inf_bound if (
+            kind == "hinf" and (gamma is None or optimum is not None)) else None,
+        conditioning={"cond_X_scaled": cond_scaled,
+                      "cond_X_unscaled": float(np.linalg.cond(result.X)),
+                      "state_scaling": scaling.tx.tolist(),
+                      "input_scaling": scaling.su.tolist()},
+    )
 
+
+def _finish(
+    s: _Solved,
+    vertices: list[lmi.Vertex],
+    scaling: _Scaling,
+    *,
+    kind: str,
+    alpha: float | None,
+    cone_deg: float | None,
+    gain_bound: float | None,
+    check_rtol: float,
+    context: str,
+    gamma: float | None,
+    gamma2: float | None,
+) -> SynthesisResult:
+    """Map K back to the original coordinates and check it independently of the LMIs."""
+    K = scaling.gain(s.K)
+    Y = s.matrix("G" if s.design.lyapunov == lmi.VERTEX else "X")
+    X = scaling.lyapunov((Y + Y.T) / 2.0)
+    gamma_inf_bound = s.bound if kind == "hinf" else (float(gamma) if kind == "mixed" else None)
+    gamma2_bound = s.bound if kind in ("h2", "mixed") else None
     hinf_v: list[float] = []
     h2_v: list[float] = []
     maxre_v: list[float] = []
@@ -397,18 +671,14 @@ def _finish(
         vertex_hinf_norms=tuple(hinf_v),
         vertex_h2_norms=tuple(h2_v),
         vertex_max_real_pole=tuple(maxre_v),
-        solver=solver,
-        status=status,
-        solve_time=solve_time,
-        solver_time=solver_time,
-        gamma_inf_lmi_optimum=gamma_inf_lmi_optimum,
-        hinf_scaling=hinf_scaling,
+        solver="CLARABEL",
+        status=s.sol.status,
+        solve_time=s.sol.wall_time,
+        solver_time=s.sol.solver_time,
     )
 
 
-def _search_scaling(
-    attempt: Callable[[float], SynthesisResult], gamma_inf: float, iterations: int = 8
-) -> SynthesisResult:
+def _search_scaling(attempt, gamma_inf: float, iterations: int = 8) -> SynthesisResult:
     """Golden-section search on log(beta) for the mixed design; the best result found.
 
     The returned result's `solve_time` is the wall time of the whole search (s).
@@ -442,24 +712,12 @@ def _search_scaling(
     if not results:
         raise tried[0.0]  # type: ignore[misc]
     best = min(results, key=lambda r: r.gamma2_bound)  # type: ignore[arg-type, return-value]
-    return dataclasses.replace(best, solve_time=time.perf_counter() - start)
-
-
-def _check_solver(solver: str) -> str:
-    if not isinstance(solver, str) or not solver:
-        raise ValueError(f"solver must be a cvxpy solver name such as 'CLARABEL'; got {solver!r}")
-    name = solver.upper()
-    if name not in cp.installed_solvers():
-        raise ValueError(
-            f"solver {solver!r} is not installed; installed: {', '.join(cp.installed_solvers())}"
-        )
-    return name
+    return replace(best, solve_time=time.perf_counter() - start)
 
 
 # --------------------------------------------------------------------------------------------
 # Public designs
 # --------------------------------------------------------------------------------------------
-
 
 def hinf_state_feedback(
     A: MatrixOrVertices,
@@ -473,6 +731,9 @@ def hinf_state_feedback(
     alpha: float | None = None,
     cone_deg: float | None = None,
     gain_bound: float | None = None,
+    lyapunov: str = lmi.COMMON,
+    slack: float | None = None,
+    refine: int = REFINE_STEPS,
     solver: str = "CLARABEL",
     check_rtol: float = CHECK_RTOL,
 ) -> SynthesisResult:
@@ -507,8 +768,16 @@ def hinf_state_feedback(
         Closed-loop poles within this half-angle (deg, 0..90) of the negative real axis.
     gain_bound : float, optional
         Upper bound on ||K||_2 (input units per state unit), imposed by a sufficient LMI.
+    lyapunov : {"common", "vertex"}, optional
+        Lyapunov form (module docstring): one matrix for everything (default, the paper's) or
+        vertex- and channel-dependent matrices with a slack (extended LMIs).
+    slack : float, optional
+        eps of the extended LMIs in the scaled coordinates (s); default SLACK_FACTOR over the
+        spectral radius of the first vertex's closed loop of the common-form solution.
+    refine : int, optional
+        Re-centring steps of the vertex form (default REFINE_STEPS).
     solver : str, optional
-        cvxpy conic solver (default ``"CLARABEL"``; SCS is not accurate enough for bounds).
+        ``"CLARABEL"`` (the only one: the conic problem is assembled for it).
     check_rtol : float, optional
         Relative tolerance of the a-posteriori checks (default 1e-4).
 
@@ -541,55 +810,19 @@ def hinf_state_feedback(
     check_positive(gamma, "gamma")
     check_positive(check_rtol, "check_rtol")
     _check_options(alpha, cone_deg, gain_bound)
-    solver = _check_solver(solver)
+    _check_form(lyapunov, slack, refine)
+    _check_solver(solver)
     vertices = _build_vertices(A, B2, {"B1": B1, "C1": C1, "D11": D11, "D12": D12}, None)
-    prob, objective, g, _ = lmi.hinf_lmis(vertices, gamma, alpha, cone_deg, gain_bound)
     level = "minimal gamma" if gamma is None else f"gamma={gamma:.6g}"
     context = (
         f"H-infinity state feedback ({level}; "
-        + _constraints_text(alpha, cone_deg, gain_bound, len(vertices))
+        + _constraints_text(alpha, cone_deg, gain_bound, len(vertices), lyapunov)
         + ")"
     )
-
-    def diagnose() -> float | None:
-        return lmi.minimal_level(
-            lambda: lmi.hinf_lmis(vertices, None, alpha, cone_deg, gain_bound)[::2], solver
-        )
-
-    def unconstrained() -> float | None:
-        return lmi.minimal_level(
-            lambda: lmi.hinf_lmis(vertices, None, None, None, None)[::2], solver
-        )
-
-    options = (alpha, cone_deg, gain_bound) != (None, None, None)
-
-    status, elapsed, solver_time = lmi.solve_lmis(
-        prob,
-        objective,
-        solver,
-        context,
-        level=None if gamma is None else ("gamma", float(gamma)),
-        diagnose=diagnose,
-        unconstrained=unconstrained if options else None,
-    )
-    bound = float(g.value) if gamma is None else float(gamma)
-    return _finish(
-        prob,
-        vertices,
-        kind="hinf",
-        gamma_inf_bound=bound,
-        gamma2_bound=None,
-        alpha=alpha,
-        cone_deg=cone_deg,
-        gain_bound=gain_bound,
-        solver=solver,
-        status=status,
-        solve_time=elapsed,
-        solver_time=solver_time,
-        check_rtol=check_rtol,
-        context=context,
-        gamma_inf_lmi_optimum=bound if gamma is None else None,
-    )
+    return _synthesize(vertices, "hinf", gamma=gamma, gamma2=None, hinf_scaling=None,
+                       alpha=alpha, cone_deg=cone_deg, gain_bound=gain_bound,
+                       lyapunov=lyapunov, slack=slack, refine=refine, check_rtol=check_rtol,
+                       context=context)
 
 
 def h2_state_feedback(
@@ -603,14 +836,17 @@ def h2_state_feedback(
     alpha: float | None = None,
     cone_deg: float | None = None,
     gain_bound: float | None = None,
+    lyapunov: str = lmi.COMMON,
+    slack: float | None = None,
+    refine: int = REFINE_STEPS,
     solver: str = "CLARABEL",
     check_rtol: float = CHECK_RTOL,
 ) -> SynthesisResult:
-    """H2 state feedback: minimise trace(Z) (robust if given vertex lists).
+    """H2 state feedback: minimise the guaranteed H2 norm (robust if given vertex lists).
 
     Finds u = K x minimising the guaranteed ||T_zw||_2 for dx/dt = A x + B1 w + B2 u,
     z = C1 x + D12 u over every vertex (and the convex hull), with the paper's LMIs
-    (eq. 30, second group) written in Schur form.
+    (eq. 30, second group) in Schur form.
 
     Parameters
     ----------
@@ -621,15 +857,15 @@ def h2_state_feedback(
         If given, find the K with guaranteed ||T_zw||_2 < gamma2 that minimises the
         control-size bound m (K X K^T <= m I), useful with `gain_bound`; by default minimise
         the H2 bound.
-    alpha, cone_deg, gain_bound, solver, check_rtol
+    alpha, cone_deg, gain_bound, lyapunov, slack, refine, solver, check_rtol
         As in `hinf_state_feedback`.
 
     Returns
     -------
     SynthesisResult
-        `gamma2_bound` = sqrt(trace Z) (or the given gamma2); `h2_norm` the true worst-vertex
-        H2 norm, checked to be <= gamma2_bound; `hinf_norm` the true H-infinity norm of the
-        same channel (information only).
+        `gamma2_bound` the guaranteed H2 norm (or the given gamma2); `h2_norm` the true
+        worst-vertex H2 norm, checked to be <= gamma2_bound; `hinf_norm` the true H-infinity
+        norm of the same channel (information only).
 
     Raises
     ------
@@ -648,60 +884,19 @@ def h2_state_feedback(
     check_positive(gamma2, "gamma2")
     check_positive(check_rtol, "check_rtol")
     _check_options(alpha, cone_deg, gain_bound)
-    solver = _check_solver(solver)
+    _check_form(lyapunov, slack, refine)
+    _check_solver(solver)
     vertices = _build_vertices(A, B2, None, {"B1": B1, "C1": C1, "D11": None, "D12": D12})
-    prob, objective, Z = lmi.h2_lmis(vertices, gamma2, alpha, cone_deg, gain_bound)
     level = "minimal gamma2" if gamma2 is None else f"gamma2={gamma2:.6g}"
     context = (
         f"H2 state feedback ({level}; "
-        + _constraints_text(alpha, cone_deg, gain_bound, len(vertices))
+        + _constraints_text(alpha, cone_deg, gain_bound, len(vertices), lyapunov)
         + ")"
     )
-
-    def diagnose() -> float | None:
-        def build() -> tuple[lmi.LmiProblem, cp.Expression]:
-            p, _, z = lmi.h2_lmis(vertices, None, alpha, cone_deg, gain_bound)
-            return p, cp.trace(z)
-
-        best = lmi.minimal_level(build, solver)
-        return None if best is None else math.sqrt(max(best, 0.0))
-
-    def unconstrained() -> float | None:
-        def build() -> tuple[lmi.LmiProblem, cp.Expression]:
-            p, _, z = lmi.h2_lmis(vertices, None, None, None, None)
-            return p, cp.trace(z)
-
-        best = lmi.minimal_level(build, solver)
-        return None if best is None else math.sqrt(max(best, 0.0))
-
-    options = (alpha, cone_deg, gain_bound) != (None, None, None)
-
-    status, elapsed, solver_time = lmi.solve_lmis(
-        prob,
-        objective,
-        solver,
-        context,
-        level=None if gamma2 is None else ("gamma2", float(gamma2)),
-        diagnose=diagnose,
-        unconstrained=unconstrained if options else None,
-    )
-    bound = math.sqrt(max(float(np.trace(Z.value)), 0.0)) if gamma2 is None else float(gamma2)
-    return _finish(
-        prob,
-        vertices,
-        kind="h2",
-        gamma_inf_bound=None,
-        gamma2_bound=bound,
-        alpha=alpha,
-        cone_deg=cone_deg,
-        gain_bound=gain_bound,
-        solver=solver,
-        status=status,
-        solve_time=elapsed,
-        solver_time=solver_time,
-        check_rtol=check_rtol,
-        context=context,
-    )
+    return _synthesize(vertices, "h2", gamma=None, gamma2=gamma2, hinf_scaling=None,
+                       alpha=alpha, cone_deg=cone_deg, gain_bound=gain_bound,
+                       lyapunov=lyapunov, slack=slack, refine=refine, check_rtol=check_rtol,
+                       context=context)
 
 
 def mixed_h2_hinf(
@@ -721,19 +916,24 @@ def mixed_h2_hinf(
     alpha: float | None = None,
     cone_deg: float | None = None,
     gain_bound: float | None = None,
+    lyapunov: str = lmi.COMMON,
+    slack: float | None = None,
+    refine: int = REFINE_STEPS,
     solver: str = "CLARABEL",
     check_rtol: float = CHECK_RTOL,
 ) -> SynthesisResult:
     """Mixed H2/H-infinity state feedback (paper eq. 28-31): min gamma2 s.t. H-inf < gamma_inf.
 
-    Plant with two performance channels and one common Lyapunov matrix X::
+    Plant with two performance channels::
 
         dx/dt  = A x + Bw_inf w_inf + Bw_h2 w_h2 + B2 u
         z_inf  = Cz_inf x + Dzw_inf w_inf + Dzu_inf u      (H-infinity channel)
         z_h2   = Cz_h2 x + Dzw_h2 w_h2 + Dzu_h2 u          (H2 channel, Dzw_h2 = 0)
 
-    Minimises the guaranteed ||T_{z_h2 w_h2}||_2 subject to ||T_{z_inf w_inf}||_inf < gamma_inf,
-    with K = W X^-1.
+    Minimises the guaranteed ||T_{z_h2 w_h2}||_2 subject to ||T_{z_inf w_inf}||_inf < gamma_inf.
+    With ``lyapunov="common"`` both channels share one Lyapunov matrix X (eq. 30, K = W X^-1);
+    with ``"vertex"`` each channel at each vertex has its own (module docstring), which
+    removes most of the conservatism of the shared X.
 
     Mapping to the paper: its eq. 29 states the H-infinity bound on (w0 -> z0) and the H2 bound
     on (w1 -> z1), but its LMIs (eq. 30) put the bounded real lemma on B1, C1, D11, D12 and the
@@ -748,10 +948,7 @@ def mixed_h2_hinf(
     Rotea 1991) makes every X of the bounded real lemma a bound on the Gramian of Bw_inf, so
     the design is feasible for every gamma_inf above the H-infinity optimum when both channels
     share their disturbance input.  beta = gamma_inf reproduces the paper's eq. 30 (-gamma1 I in
-    both blocks); that form can be much more conservative when gamma_inf >> 1 (on a 5-state
-    test plant with gamma_opt = 7.35 its smallest feasible gamma_inf was 27.5) but is slightly
-    better for gamma_inf near 1 (12-state hover plant, gamma_inf = 1.17: H2 bound 11.7 against
-    12.7 with beta = 1).
+    both blocks); that form can be much more conservative when gamma_inf >> 1.
 
     Parameters
     ----------
@@ -767,16 +964,16 @@ def mixed_h2_hinf(
         beta of the bounded-real-lemma normalisation (> 0, default 1); ``gamma_inf`` gives the
         paper's eq. 30 form.  ``"search"`` runs a golden-section search on log(beta) between
         1 and gamma_inf (widened by a factor e each side), about 10 solves, and returns the
-        design with the smallest H2 bound found (a heuristic: beta is one scalar of freedom
-        of the shared X; every returned bound is still guaranteed).
-    alpha, cone_deg, gain_bound, solver, check_rtol
+        design with the smallest H2 bound found (every returned bound is still guaranteed).
+    alpha, cone_deg, gain_bound, lyapunov, slack, refine, solver, check_rtol
         As in `hinf_state_feedback`.
 
     Returns
     -------
     SynthesisResult
-        `gamma_inf_bound` = gamma_inf, `gamma2_bound` = sqrt(trace Z); `hinf_norm` is the true
-        norm of the H-infinity channel and `h2_norm` that of the H2 channel (worst vertex).
+        `gamma_inf_bound` = gamma_inf, `gamma2_bound` the guaranteed H2 norm; `hinf_norm` is
+        the true norm of the H-infinity channel and `h2_norm` that of the H2 channel (worst
+        vertex); for the vertex form `common_bound` is the common form's H2 bound.
 
     Raises
     ------
@@ -790,7 +987,8 @@ def mixed_h2_hinf(
         check_positive(hinf_scaling, "hinf_scaling")
     check_positive(check_rtol, "check_rtol")
     _check_options(alpha, cone_deg, gain_bound)
-    solver = _check_solver(solver)
+    _check_form(lyapunov, slack, refine)
+    _check_solver(solver)
     vertices = _build_vertices(
         A,
         B2,
@@ -799,46 +997,14 @@ def mixed_h2_hinf(
     )
 
     def attempt(beta: float) -> SynthesisResult:
-        prob, objective, _, Z = lmi.hinf_lmis(
-            vertices, float(gamma_inf), alpha, cone_deg, gain_bound, True, beta
-        )
         context = (
             f"mixed H2/H-infinity state feedback (gamma_inf={gamma_inf:.6g}, "
             f"hinf_scaling={beta:.6g}; "
-        ) + (_constraints_text(alpha, cone_deg, gain_bound, len(vertices)) + ")")
-
-        def diagnose() -> float | None:
-            best = lmi.minimal_level(
-                lambda: lmi.hinf_lmis(vertices, None, alpha, cone_deg, gain_bound, True, beta)[::2],
-                solver,
-            )
-            return None if best is None else math.sqrt(max(best, 0.0))
-
-        status, elapsed, solver_time = lmi.solve_lmis(
-            prob,
-            objective,
-            solver,
-            context,
-            level=("gamma_inf", float(gamma_inf)),
-            diagnose=diagnose,
-        )
-        return _finish(
-            prob,
-            vertices,
-            kind="mixed",
-            gamma_inf_bound=float(gamma_inf),
-            gamma2_bound=math.sqrt(max(float(np.trace(Z.value)), 0.0)),
-            alpha=alpha,
-            cone_deg=cone_deg,
-            gain_bound=gain_bound,
-            solver=solver,
-            status=status,
-            solve_time=elapsed,
-            solver_time=solver_time,
-            check_rtol=check_rtol,
-            context=context,
-            hinf_scaling=beta,
-        )
+        ) + (_constraints_text(alpha, cone_deg, gain_bound, len(vertices), lyapunov) + ")")
+        return _synthesize(vertices, "mixed", gamma=float(gamma_inf), gamma2=None,
+                           hinf_scaling=beta, alpha=alpha, cone_deg=cone_deg,
+                           gain_bound=gain_bound, lyapunov=lyapunov, slack=slack,
+                           refine=refine, check_rtol=check_rtol, context=context)
 
     if hinf_scaling != "search":
         return attempt(float(hinf_scaling))

@@ -553,31 +553,30 @@ def test_bound_violation_is_detected(monkeypatch: pytest.MonkeyPatch) -> None:
         hinf_state_feedback(p["A"], p["B1"], p["B2"], p["C1"], None, p["D12"], 10.0)
 
 
+def _zero_gain(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make every solve return W = 0, i.e. K = 0."""
+    original = lmi.LmiProblem.solve
+
+    def zero_gain(self, objective, **kw):
+        sol = original(self, objective, **kw)
+        (block,) = self.names["W"].terms
+        sol.y[self.blocks[block]] = 0.0
+        return sol
+
+    monkeypatch.setattr(lmi.LmiProblem, "solve", zero_gain)
+
+
 def test_not_stabilizing_is_detected(monkeypatch: pytest.MonkeyPatch) -> None:
     p = PLANTS["random5"]
-    monkeypatch.setattr(lmi, "check_lmis", lambda prob, context: None)
-    original = lmi.solve_lmis
-
-    def zero_gain(prob, *a, **kw):
-        out = original(prob, *a, **kw)
-        prob.W.value = np.zeros(prob.W.shape)  # K = 0 leaves the unstable plant unstable
-        return out
-
-    monkeypatch.setattr(lmi, "solve_lmis", zero_gain)
+    monkeypatch.setattr(lmi, "check_lmis", lambda prob, y, context: None)
+    _zero_gain(monkeypatch)  # K = 0 leaves the unstable plant unstable
     with pytest.raises(NotStabilizingError, match="real part"):
         hinf_state_feedback(p["A"], p["B1"], p["B2"], p["C1"], None, p["D12"], 10.0)
 
 
 def test_point_violating_lmis_is_inaccurate(monkeypatch: pytest.MonkeyPatch) -> None:
     p = PLANTS["random5"]
-    original = lmi.solve_lmis
-
-    def corrupt(prob, *a, **kw):
-        out = original(prob, *a, **kw)
-        prob.W.value = np.zeros(prob.W.shape)
-        return out
-
-    monkeypatch.setattr(lmi, "solve_lmis", corrupt)
+    _zero_gain(monkeypatch)
     with pytest.raises(SolverInaccurateError, match="violated at the returned point"):
         hinf_state_feedback(p["A"], p["B1"], p["B2"], p["C1"], None, p["D12"], 10.0)
 
