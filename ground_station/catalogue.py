@@ -12,8 +12,12 @@ every write is one ``BEGIN IMMEDIATE`` transaction, so any number of processes m
 once (a campaign's workers, a test session) without corrupting it or failing. Its schema version
 is SQLite's ``user_version``. A file that is not a catalogue is reported, never overwritten.
 
-Where the catalogue is: ``--catalogue PATH``, else ``$SAUCER_CATALOGUE``, else
-``runs/catalogue.sqlite`` (relative to the working directory, beside the run folders).
+Where the catalogue is: ``--catalogue PATH``, else ``$SAUCER_CATALOGUE``, else the user's data
+folder, ``$XDG_DATA_HOME/saucer-hil/catalogue.sqlite`` (``~/.local/share/saucer-hil/`` when
+``XDG_DATA_HOME`` is not set), as the XDG base directory specification says: one catalogue
+per user, whatever the working directory, so ``hil-gcs runs list`` anywhere shows every run. The
+run folders themselves stay where the commands wrote them (``runs/<timestamp>/`` of the working
+directory by default); the catalogue holds their absolute paths.
 
 Figures of a run (``figures``), as the commands write them to ``summary.json``:
 
@@ -51,9 +55,13 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.cli_args import positive_int
+
 SCHEMA_VERSION = 1
-DEFAULT_CATALOGUE = Path("runs") / "catalogue.sqlite"
 CATALOGUE_ENV = "SAUCER_CATALOGUE"
+DATA_FOLDER = "saucer-hil"  # under $XDG_DATA_HOME
+CATALOGUE_NAME = "catalogue.sqlite"
+DEFAULT_CATALOGUE_TEXT = f"$XDG_DATA_HOME/{DATA_FOLDER}/{CATALOGUE_NAME}"
 BUSY_TIMEOUT_S = 60.0
 KINDS = ("hil-sim", "hil-demo", "hil", "campaign", "hil-design")
 LATEST = "latest"
@@ -163,13 +171,21 @@ class Entry:
         return entry_figures(self.run.figures, self.controller)
 
 
+def user_data_folder() -> Path:
+    """``$XDG_DATA_HOME/saucer-hil``, or ``~/.local/share/saucer-hil`` when ``XDG_DATA_HOME`` is
+    unset or not absolute (the XDG base directory specification)."""
+    base = os.environ.get("XDG_DATA_HOME", "")
+    root = Path(base) if base and Path(base).is_absolute() else Path.home() / ".local" / "share"
+    return root / DATA_FOLDER
+
+
 def catalogue_path(catalogue: str | os.PathLike | None = None) -> Path:
     """The catalogue file: ``catalogue`` if given, else ``$SAUCER_CATALOGUE``, else
-    ``runs/catalogue.sqlite``."""
+    ``catalogue.sqlite`` in :func:`user_data_folder`."""
     if catalogue:
-        return Path(catalogue)
+        return Path(catalogue).expanduser()
     env = os.environ.get(CATALOGUE_ENV)
-    return Path(env) if env else DEFAULT_CATALOGUE
+    return Path(env).expanduser() if env else user_data_folder() / CATALOGUE_NAME
 
 
 def file_sha256(path: str | os.PathLike) -> str:
@@ -851,8 +867,8 @@ def add_catalogue_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--catalogue",
         metavar="PATH",
-        help=f"run catalogue (default ${CATALOGUE_ENV} or {DEFAULT_CATALOGUE}; 'off': "
-        "record nothing)",
+        help=f"run catalogue (default ${CATALOGUE_ENV}, else {DEFAULT_CATALOGUE_TEXT}; "
+        "'off': record nothing)",
     )
 
 
@@ -958,7 +974,8 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
         "runs",
         help="the run catalogue: list, show and compare runs",
         description="The runs and designs recorded in the catalogue (SQLite; --catalogue PATH, "
-        f"${CATALOGUE_ENV}, or {DEFAULT_CATALOGUE}). RUN is a run id, a unique prefix of "
+        f"${CATALOGUE_ENV}, or {DEFAULT_CATALOGUE_TEXT}, ~/.local/share/{DATA_FOLDER}/ without "
+        "XDG_DATA_HOME). RUN is a run id, a unique prefix of "
         "one, 'latest', or a run folder; RUN:CONTROLLER picks one controller of a run that "
         "flew several (hil-sim flies h2hinf and pid).",
     )
@@ -968,7 +985,7 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
     ls.add_argument("--kind", choices=KINDS, help="only runs of this kind")
     ls.add_argument("--scenario", help="only runs of this scenario (name)")
     ls.add_argument("--controller", help="only runs that flew this controller")
-    ls.add_argument("--limit", type=int, default=50, help="at most this many runs (50)")
+    ls.add_argument("--limit", type=positive_int, default=50, help="at most this many runs (50)")
     add_catalogue_argument(ls)
     ls.set_defaults(func=runs_list)
 

@@ -17,6 +17,16 @@ from pathlib import Path
 
 import ground_station  # noqa: F401  (selects MAVLink 2 before pymavlink is imported)
 from ground_station import takeoff as takeoff_mod
+from hil.cli_args import (
+    Parser,
+    fail,
+    finite_float,
+    input_file_problem,
+    output_file_problem,
+    output_folder_problem,
+    port,
+    positive_float,
+)
 
 DEFAULT_MONITOR_URL = "udpin:127.0.0.1:14550"
 DEFAULT_OUT = "runs/latest"
@@ -92,6 +102,14 @@ def _link_corrupt(counters: dict[str, int]) -> int:
 
 def monitor(args: argparse.Namespace) -> int:
     """Receive, log and display until ``--duration`` s pass or SIGINT/SIGTERM."""
+    out = Path(args.out)
+    tlog_path = out / "flight.tlog"
+    rrd_path = Path(args.rrd) if args.rrd else out / "flight.rrd"
+    problem = ((args.signing_key and input_file_problem(args.signing_key, "--signing-key"))
+               or (args.rrd and output_file_problem(rrd_path, "--rrd"))
+               or output_folder_problem(out, "--out"))
+    if problem:
+        return fail("hil-gcs monitor", problem)
     from ground_station.rerun_view import TelemetryMapper, open_recording
     from ground_station.rrd_guard import RrdGuard
     from ground_station.tlog import SeriesBuilder, TlogWriter
@@ -102,11 +120,7 @@ def monitor(args: argparse.Namespace) -> int:
         args.connect = listen_url(args.connect, args.bind)
         key = read_signing_key(args.signing_key) if args.signing_key else None
     except (OSError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    tlog_path = out / "flight.tlog"
-    rrd_path = Path(args.rrd) if args.rrd else out / "flight.rrd"
+        return fail("hil-gcs monitor", err)
     stop = _Stop()
     try:
         # validator=None: a ground station logs what it hears; it does not judge field values.
@@ -120,8 +134,7 @@ def monitor(args: argparse.Namespace) -> int:
             signing_key=key,
         )
     except (LinkError, OSError) as err:  # a bad URL or a port in use
-        print(f"error: cannot open {args.connect}: {err}", file=sys.stderr)
-        return 2
+        return fail("hil-gcs monitor", f"cannot open {args.connect}: {err}")
     writer = TlogWriter(tlog_path)
     procs, urls = _viewer_sinks(args, out / "rerun-viewer.log")
     rec = open_recording(rrd=rrd_path, grpc_urls=urls)
@@ -177,13 +190,17 @@ def monitor(args: argparse.Namespace) -> int:
 def _write_live_summary(live, path: Path, gust_time: float) -> None:
     """The flight's figures as the station saw them live (``hil-gcs report`` on the
     ``.tlog`` must give the same)."""
-    from controller.design import write_json_atomic
-    from ground_station.report import summarize
-
     series = live.build()
     if series.t.size == 0:
         return
-    write_json_atomic(path, summarize(series, gust_time=gust_time))
+    import json
+
+    from ground_station.export import atomic_file
+    from ground_station.report import summarize
+
+    summary = summarize(series, gust_time=gust_time)
+    with atomic_file(path) as fh:  # not controller.design's: it imports the design (seconds)
+        json.dump(summary, fh, indent=2, default=lambda v: v.tolist())
 
 
 def replay(args: argparse.Namespace) -> int:
@@ -193,10 +210,10 @@ def replay(args: argparse.Namespace) -> int:
     from ground_station.tlog import TlogContents, decode_frame, iter_records, new_parser
 
     tlog = Path(args.tlog)
-    if not tlog.is_file():
-        print(f"error: no such log {tlog}", file=sys.stderr)
-        return 2
     rrd_path = Path(args.rrd) if args.rrd else tlog.with_name(tlog.stem + "-replay.rrd")
+    problem = input_file_problem(tlog, "log") or output_file_problem(rrd_path, "--rrd")
+    if problem:
+        return fail("hil-gcs replay", problem)
     stop = _Stop()
     procs, urls = _viewer_sinks(args, rrd_path.with_suffix(".viewer.log"))
     rec = open_recording(rrd=rrd_path, grpc_urls=urls)
@@ -240,10 +257,10 @@ def report(args: argparse.Namespace) -> int:
     from ground_station.report import ReportError, make_report
 
     tlog = Path(args.tlog)
-    if not tlog.is_file():
-        print(f"error: no such log {tlog}", file=sys.stderr)
-        return 2
     out = Path(args.out) if args.out else tlog.parent
+    problem = input_file_problem(tlog, "log") or output_folder_problem(out, "--out")
+    if problem:
+        return fail("hil-gcs report", problem)
     try:
         summary = make_report(tlog, out, gust_time=args.gust_time)
     except ReportError as err:
@@ -256,7 +273,7 @@ def report(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``hil-gcs`` argument parser."""
-    parser = argparse.ArgumentParser(prog="hil-gcs", description=__doc__.split("\n\n")[0])
+    parser = Parser(prog="hil-gcs", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     def viewer_options(p: argparse.ArgumentParser) -> None:
@@ -266,8 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
             help="serve the Rerun web viewer on 127.0.0.1 (rerun --serve-web --bind 127.0.0.1)",
         )
         p.add_argument("--no-viewer", action="store_true", help="never spawn a native viewer")
-        p.add_argument("--grpc-port", type=int, default=9876, help="viewer gRPC port (9876)")
-        p.add_argument("--web-port", type=int, default=9090, help="web viewer port (9090)")
+        p.add_argument("--grpc-port", type=port, default=9876, help="viewer gRPC port (9876)")
+        p.add_argument("--web-port", type=port, default=9090, help="web viewer port (9090)")
 
     m = sub.add_parser(
         "monitor",
@@ -286,9 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--out", default=DEFAULT_OUT, help=f"run folder (default {DEFAULT_OUT})")
     m.add_argument("--rrd", help="Rerun recording to save (default DIR/flight.rrd)")
-    m.add_argument("--duration", type=float, help="stop after this many seconds")
+    m.add_argument("--duration", type=positive_float, help="stop after this many seconds")
     m.add_argument("--quiet-link", action="store_true", help="do not send the 1 Hz GCS heartbeat")
-    m.add_argument("--gust-time", type=float, default=20.0,
+    m.add_argument("--gust-time", type=finite_float, default=20.0,
                    help="gust time (s of FC time) for the live figures in DIR/live_summary.json "
                         "(default 20)")
     m.add_argument("--bind", metavar="ADDR",
@@ -302,7 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("replay", help="show a .tlog in Rerun as the monitor did live")
     r.add_argument("tlog", help="the .tlog file")
     pace = r.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=float, default=1.0, help="replay speed (1 = real time)")
+    pace.add_argument("--speed", type=positive_float, default=1.0,
+                      help="replay speed (1 = real time)")
     pace.add_argument("--all", action="store_true", help="replay as fast as possible")
     r.add_argument("--rrd", help="Rerun recording to save (default FILE-replay.rrd beside it)")
     viewer_options(r)
@@ -312,7 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("tlog", help="the .tlog file")
     p.add_argument("--out", help="output folder (default: the log's folder)")
     p.add_argument(
-        "--gust-time", type=float, default=20.0, help="gust time in s of FC time (default 20)"
+        "--gust-time", type=finite_float, default=20.0,
+        help="gust time in s of FC time (default 20)"
     )
     p.set_defaults(func=report)
 
@@ -325,14 +344,16 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=takeoff_mod.EXIT_CODES_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    t.add_argument("--alt", type=float, default=3.0, help="take-off altitude in m (default 3)")
+    t.add_argument("--alt", type=positive_float, default=3.0,
+                   help="take-off altitude in m (default 3)")
     t.add_argument(
         "--connect",
         default=takeoff_mod.DEFAULT_URL,
         help=f"MAVSDK connection URL (default {takeoff_mod.DEFAULT_URL})",
     )
     t.add_argument(
-        "--timeout", type=float, default=30.0, help="time allowed for each phase in s (30)"
+        "--timeout", type=positive_float, default=30.0,
+        help="time allowed for each phase in s (30)"
     )
     t.set_defaults(func=lambda a: takeoff_mod.run_takeoff(a.alt, a.connect, a.timeout))
 
@@ -350,7 +371,8 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"MAVSDK connection URL (default {takeoff_mod.DEFAULT_URL})",
     )
     lnd.add_argument(
-        "--timeout", type=float, default=60.0, help="time allowed for each phase in s (60)"
+        "--timeout", type=positive_float, default=60.0,
+        help="time allowed for each phase in s (60)"
     )
     lnd.set_defaults(func=lambda a: takeoff_mod.run_land(a.connect, a.timeout))
     from ground_station import catalogue, export, mission

@@ -10,7 +10,6 @@ process it started (also on Ctrl-C or when one of them fails) and writes the run
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -19,6 +18,16 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from hil.cli_args import (
+    Parser,
+    fail,
+    input_file_problem,
+    looks_like_path,
+    output_file_problem,
+    output_folder_problem,
+    positive_float,
+)
 
 BIN = Path(sys.executable).parent
 
@@ -83,24 +92,53 @@ def _watch(port: int):
                                       source_component=191)
 
 
+def check_inputs(a) -> str | None:
+    """What is wrong with the scenario and the gains file (read here, before any process
+    starts, with the loaders hil-plant and hil-fc use), or None."""
+    from controller.design import GainsError, load_gains
+    from plant.scenario import ScenarioError, load_scenario
+
+    if looks_like_path(a.scenario) and (problem := input_file_problem(a.scenario,
+                                                                      "--scenario")):
+        return problem
+    try:
+        load_scenario(a.scenario)
+    except (ScenarioError, OSError, ValueError) as exc:
+        return f"--scenario: {exc}"
+    gains = Path(a.gains)
+    if not gains.exists():
+        return output_file_problem(gains, "--gains (designed now)")
+    if problem := input_file_problem(gains, "--gains"):
+        return problem
+    try:
+        load_gains(gains)
+    except GainsError as exc:
+        return f"--gains: {exc}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="hil-demo", description=__doc__.splitlines()[0])
+    ap = Parser(prog="hil-demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", help="run folder (default runs/<timestamp>)")
     ap.add_argument("--lockstep", action="store_true",
                     help="fly in lockstep, as fast as the machine allows (default realtime)")
     ap.add_argument("--scenario", default="paper", help="plant scenario (default paper)")
-    ap.add_argument("--alt", type=float, default=3.0, help="take-off altitude (m, default 3)")
-    ap.add_argument("--land-at", type=float, default=32.0,
+    ap.add_argument("--alt", type=positive_float, default=3.0,
+                    help="take-off altitude (m, default 3)")
+    ap.add_argument("--land-at", type=positive_float, default=32.0,
                     help="simulated time (s) at which to land (default 32)")
     ap.add_argument("--gains", default="saucer_gains.json",
                     help="gains file (designed first if missing)")
     ap.add_argument("--truth", action="store_true",
                     help="hil-fc flies on ground truth instead of its estimator")
-    ap.add_argument("--timeout", type=float, default=180.0, help="give up after this (s)")
+    ap.add_argument("--timeout", type=positive_float, default=180.0,
+                    help="give up after this (s)")
     a = ap.parse_args(argv)
     os.environ["MAVLINK20"] = "1"
     out = Path(a.out) if a.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
+    problem = check_inputs(a) or output_folder_problem(out, "--out")
+    if problem:
+        return fail("hil-demo", problem)
     gains = Path(a.gains)
     if not gains.exists():
         print(f"hil-demo: designing the controller first -> {gains}", flush=True)

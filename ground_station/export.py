@@ -25,10 +25,12 @@ where the signal has no reading yet).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import os
 import re
 import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -225,10 +227,26 @@ def write_mat(ts: TimeSeries, path: str | os.PathLike) -> Path:
     variables["units"] = units
     variables["info"] = {_matlab_name(k, set()): v for k, v in info.items()}
     try:
-        savemat(path, variables, do_compression=True, oned_as="column")
+        with atomic_file(path, "wb") as fh:
+            savemat(fh, variables, do_compression=True, oned_as="column")
     except OSError as exc:
         raise ExportError(f"cannot write {path}: {exc}") from exc
     return path
+
+
+@contextlib.contextmanager
+def atomic_file(path: Path, mode: str = "w", **kwargs):
+    """Open a temporary file beside ``path`` and rename it over ``path`` once written, fsynced:
+    a crash or a signal leaves the old file or the whole new one, never half of it."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode, **kwargs) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
 
 
 def write_tidy_csv(ts: TimeSeries, path: str | os.PathLike) -> Path:
@@ -238,7 +256,7 @@ def write_tidy_csv(ts: TimeSeries, path: str | os.PathLike) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     times = [f"{x:.9g}" for x in np.asarray(ts.t, dtype=float)]
     try:
-        with open(path, "w", newline="") as fh:
+        with atomic_file(path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["time", "signal", "value", "unit"])
             for name, values in ts.signals.items():
@@ -266,10 +284,13 @@ def default_export_path(ts: TimeSeries, suffix: str) -> Path:
 def export(args: argparse.Namespace) -> int:
     """``hil-gcs export RUN --mat|--csv [--out FILE]``."""
     from ground_station.catalogue import CatalogueError, resolve_entries
+    from hil.cli_args import fail, output_file_problem
 
     if not (args.mat or args.csv):
         print("error: say what to write: --mat, --csv or both", file=sys.stderr)
         return 2
+    if args.out and (problem := output_file_problem(args.out, "--out")):
+        return fail("hil-gcs export", problem)
     try:
         entries = resolve_entries(args.run, catalogue=args.catalogue)
     except CatalogueError as err:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ground_station import takeoff as tk
+from hil.cli_args import positive_float
 
 if TYPE_CHECKING:  # imported where used: they pull in numpy, scipy and numba (seconds)
     from hil.autopilot.mission import WireItem
@@ -292,9 +293,9 @@ def add_cli(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("plan", help="the .plan file (QGroundControl JSON)")
     p.add_argument("--connect", default=tk.DEFAULT_URL,
                    help=f"MAVSDK connection URL (default {tk.DEFAULT_URL})")  # fmt: skip
-    p.add_argument("--timeout", type=float, default=30.0,
+    p.add_argument("--timeout", type=positive_float, default=30.0,
                    help="time allowed to connect, get healthy, and per command (30 s)")  # fmt: skip
-    p.add_argument("--mission-timeout", type=float, default=900.0,
+    p.add_argument("--mission-timeout", type=positive_float, default=900.0,
                    help="time allowed for the whole mission and landing (900 s)")  # fmt: skip
     p.add_argument("--check", action="store_true", help="only read and check the plan")
     p.set_defaults(func=run_mission)

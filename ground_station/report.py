@@ -7,14 +7,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from controller.metrics import attitude_summary  # noqa: E402
-from ground_station.tlog import FlightSeries, load_series  # noqa: E402
+from controller.metrics import attitude_summary
+from ground_station.tlog import FlightSeries, load_series
 
 PLOTS = ("roll.png", "pitch.png", "yaw.png", "attitude.png", "altitude.png", "actuators.png")
 
@@ -59,6 +55,11 @@ def _time_label(series: FlightSeries) -> str:
 
 def plot_report(series: FlightSeries, out_dir: Path, *, gust_time: float) -> list[Path]:
     """Write the report's PNGs (names in ``PLOTS``) to ``out_dir``; return their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     out_dir.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
     titles = (

@@ -29,7 +29,6 @@ worst flight of the first design), and the gains files the designs used.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -1046,8 +1045,21 @@ def _design_docs(designs, params, gains_path: Path, out: Path) -> tuple[dict, di
 
 def campaign_main(argv: list[str] | None = None) -> int:
     """``hil-sim campaign [CAMPAIGN] [options]``; returns the exit status."""
-    ap = argparse.ArgumentParser(
-        prog="hil-sim campaign",
+    from hil.cli_args import (
+        Parser,
+        fail,
+        input_file_problem,
+        looks_like_path,
+        output_file_problem,
+        output_folder_problem,
+        positive_float,
+        positive_int,
+        seed,
+    )
+
+    prog = "hil-sim campaign"
+    ap = Parser(
+        prog=prog,
         description="Monte Carlo clearance: fly a campaign's sampled flights with each design "
                     "on the batched plant and write flights.csv, envelope plots, summary.json "
                     "and the worst flights as scenario files.")
@@ -1057,22 +1069,32 @@ def campaign_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--params", help="vehicle parameter file (default: the paper's)")
     ap.add_argument("--gains", default="saucer_gains.json",
                     help="gains file from hil-design (designed now if it does not exist)")
-    ap.add_argument("--flights", type=int, help="override campaign.flights (per design)")
-    ap.add_argument("--duration", type=float, help="override campaign.duration (s)")
-    ap.add_argument("--seed", type=int, help="override campaign.seed")
+    ap.add_argument("--flights", type=positive_int, help="override campaign.flights (per design)")
+    ap.add_argument("--duration", type=positive_float, help="override campaign.duration (s)")
+    ap.add_argument("--seed", type=seed, help="override campaign.seed")
     ap.add_argument("--sampling", choices=("lhs", "random"), help="override campaign.sampling")
     ap.add_argument("--designs", help="override campaign.designs, comma-separated "
                     f"({', '.join(DESIGNS)})")
-    ap.add_argument("--chunk", type=int, help="override campaign.chunk (flights per batch)")
+    ap.add_argument("--chunk", type=positive_int,
+                    help="override campaign.chunk (flights per batch)")
     ap.add_argument("--dask", nargs="?", const="local", default=None, metavar="ADDRESS",
                     help="run on a Dask cluster: a local one (127.0.0.1, 2 workers) when no "
                          "ADDRESS is given, else the scheduler at ADDRESS")
-    ap.add_argument("--threads", type=int, default=1,
+    ap.add_argument("--threads", type=positive_int, default=1,
                     help="numba threads for the plant in process (default 1; --dask uses "
                          "every core with one process each)")
     ap.add_argument("--no-plots", action="store_true", help="skip envelope.png")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
+    gains = Path(a.gains)
+    for check in (
+        lambda: looks_like_path(a.campaign) and input_file_problem(a.campaign, "campaign"),
+        lambda: a.params and input_file_problem(a.params, "--params"),
+        lambda: input_file_problem(gains, "--gains") if gains.exists()
+        else output_file_problem(gains, "--gains (designed now)"),
+    ):
+        if problem := check():
+            return fail(prog, problem)
 
     from controller.design import GainsError
     from plant.params import ParameterError, load_params
@@ -1090,15 +1112,22 @@ def campaign_main(argv: list[str] | None = None) -> int:
             doc.setdefault("campaign", {}).update(over)
             c = parse_campaign(doc, c.source_file)
         params = load_params(a.params)
-    except (CampaignError, ParameterError, FileNotFoundError) as exc:
-        print(f"hil-sim campaign: {exc}", file=sys.stderr)
-        return 2
+    except (CampaignError, ParameterError, OSError, ValueError) as exc:
+        return fail(prog, exc)
+    if gains.exists():
+        from controller.design import load_gains
+
+        try:
+            load_gains(gains)  # read again by _design_docs; refused here before --out is made
+        except GainsError as exc:
+            return fail(prog, exc)
     out = Path(a.out) if a.out else Path("runs") / time.strftime("campaign-%Y%m%d-%H%M%S")
+    if problem := output_folder_problem(out, "--out"):
+        return fail(prog, problem)
     try:
-        docs, files = _design_docs(c.designs, params, Path(a.gains), out)
+        docs, files = _design_docs(c.designs, params, gains, out)
     except GainsError as exc:
-        print(f"hil-sim campaign: {exc}", file=sys.stderr)
-        return 2
+        return fail(prog, exc)
     res = run_campaign(c, params, docs, dask=a.dask, threads=a.threads,
                        progress=not a.no_progress and sys.stderr.isatty())
     s = write_outputs(res, out, files, a.params, plots=not a.no_plots)

@@ -7,10 +7,21 @@ roll, pitch and yaw in the manner of the paper's Figures 9-11.
 
 from __future__ import annotations
 
-import argparse
+import os
 import sys
 import time
 from pathlib import Path
+
+from hil.cli_args import (
+    Parser,
+    fail,
+    input_file_problem,
+    looks_like_path,
+    output_file_problem,
+    output_folder_problem,
+)
+
+CONTROLLERS = ("h2hinf", "pid")
 
 
 def _progress_bar(total: float, label: str, enabled: bool):
@@ -109,13 +120,43 @@ def largest_gust(scenario, params, doc, kind: str, hi: float = 12.0, tol: float 
     return lo
 
 
+def check_files(a, kinds: list[str]) -> str | None:
+    """What is wrong with the options' files and values (before anything runs), or None."""
+    unknown = [k for k in kinds if k not in CONTROLLERS]
+    if not kinds or unknown:
+        return (f"--controllers {a.controllers!r}: unknown {', '.join(map(repr, unknown))} "
+                f"(known: {', '.join(CONTROLLERS)})" if unknown else
+                "--controllers: name at least one (h2hinf, pid)")
+    gains = Path(a.gains)
+    checks = (
+        lambda: looks_like_path(a.scenario) and input_file_problem(a.scenario, "--scenario"),
+        lambda: a.params and input_file_problem(a.params, "--params"),
+        lambda: input_file_problem(gains, "--gains") if gains.exists() or gains.is_symlink()
+        else output_file_problem(gains, "--gains (designed now)"),
+        lambda: a.catalogue and a.catalogue != "off"
+        and output_file_problem(a.catalogue, "--catalogue"),
+    )
+    return next((problem for check in checks if (problem := check())), None)
+
+
+def write_csv_atomic(rec, path: Path) -> None:
+    """``rec.write_csv(path)`` through a temporary file and a rename: a crash or a signal
+    never leaves a half-written table."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        rec.write_csv(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["campaign"]:
         from hil.campaign import campaign_main
 
         return campaign_main(argv[1:])
-    ap = argparse.ArgumentParser(
+    ap = Parser(
         prog="hil-sim", description=__doc__.splitlines()[0],
         epilog="hil-sim campaign [CAMPAIGN] ...: a Monte Carlo campaign over an uncertainty box "
                "(hil-sim campaign --help).")
@@ -130,9 +171,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="skip the search for the largest gust ridden out")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--catalogue", metavar="PATH",
-                    help="run catalogue (default $SAUCER_CATALOGUE or runs/catalogue.sqlite; "
-                         "'off': none)")
+                    help="run catalogue (default $SAUCER_CATALOGUE, else "
+                         "$XDG_DATA_HOME/saucer-hil/catalogue.sqlite; 'off': none)")
     a = ap.parse_args(argv)
+    out = Path(a.out) if a.out else Path("runs") / time.strftime("sim-%Y%m%d-%H%M%S")
+    kinds = [k.strip() for k in a.controllers.split(",") if k.strip()]
+    problem = check_files(a, kinds)
+    if problem:
+        return fail("hil-sim", problem)
 
     from controller.design import (
         GainsError,
@@ -149,32 +195,30 @@ def main(argv: list[str] | None = None) -> int:
     try:
         params = load_params(a.params)
         scenario = load_scenario(a.scenario)
-    except (ParameterError, ScenarioError, FileNotFoundError) as exc:
-        print(f"hil-sim: {exc}", file=sys.stderr)
-        return 2
+    except (ParameterError, ScenarioError, OSError, ValueError) as exc:
+        return fail("hil-sim", exc)
     gains_path = Path(a.gains)
+    doc = None
     if gains_path.exists():
         try:
             doc = load_gains(gains_path)
         except GainsError as exc:
-            print(f"hil-sim: {exc}", file=sys.stderr)
-            return 2
-    else:
+            return fail("hil-sim", exc)
+    problem = output_folder_problem(out, "--out")  # after the files are read: it makes it
+    if problem:
+        return fail("hil-sim", problem)
+    if doc is None:
         print(f"hil-sim: no gains file {gains_path}; running the design (hil-design) first",
               file=sys.stderr)
         doc = gains_document(design_attitude(params), params)
         write_json_atomic(gains_path, doc)
-    out = Path(a.out) if a.out else Path("runs") / time.strftime("sim-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    kinds = [k.strip() for k in a.controllers.split(",") if k.strip()]
     records = []
     g = params["environment.gravity"]
-    for kind in kinds:
-        try:
-            law = make_law(doc, kind, g)
-        except ValueError as exc:
-            print(f"hil-sim: {exc}", file=sys.stderr)
-            return 2
+    try:
+        laws = {kind: make_law(doc, kind, g) for kind in kinds}
+    except ValueError as exc:
+        return fail("hil-sim", exc)
+    for kind, law in laws.items():
         bar = _progress_bar(scenario.duration, f"{scenario.name} {kind}",
                             not a.no_progress and sys.stderr.isatty())
         t0 = time.perf_counter()
@@ -182,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         if bar is not None:
             bar.close()
         rec.summary["wall_time_s"] = time.perf_counter() - t0
-        rec.write_csv(out / f"timeseries_{kind}.csv")
+        write_csv_atomic(rec, out / f"timeseries_{kind}.csv")
         records.append(rec)
     summary = {"scenario": scenario.name, "description": scenario.description,
                "gains_file": str(gains_path), "controllers": {}}
