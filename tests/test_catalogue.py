@@ -269,3 +269,39 @@ def test_hashes_follow_file_content(tmp_path, db):
     assert gone.params_sha256 is None and gone.params_file == str(tmp_path / "gone.toml")
     with pytest.raises(ValueError, match="unknown run kind"):
         cat.record_run("sim", tmp_path)
+
+
+def test_catalogue_is_found_in_the_users_data_folder_from_any_folder(tmp_path, monkeypatch):
+    """Without a setting the catalogue is $XDG_DATA_HOME/saucer-hil/catalogue.sqlite (or
+    ~/.local/share/saucer-hil/ without XDG_DATA_HOME), not relative to the working folder:
+    a run recorded in one folder is listed from another, as a subprocess would see it."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    monkeypatch.delenv(cat.CATALOGUE_ENV, raising=False)
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "data"))
+    expected = tmp_path / "data" / "saucer-hil" / "catalogue.sqlite"
+    assert cat.catalogue_path() == expected
+    project, elsewhere = tmp_path / "project", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(project.parent)
+    run_id = cat.record_run("hil-sim", make_sim_folder(project / "runs" / "sim-1"),
+                            figures=json.loads((project / "runs" / "sim-1" /
+                                                "summary.json").read_text()))
+    assert expected.is_file() and not (project / "runs" / "catalogue.sqlite").exists()
+    env = {k: v for k, v in os.environ.items() if k != cat.CATALOGUE_ENV}
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
+    res = subprocess.run([sys.executable, "-m", "ground_station.cli", "runs", "show", run_id],
+                         cwd=elsewhere, env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert str(project / "runs" / "sim-1") in res.stdout
+
+    monkeypatch.delenv("XDG_DATA_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert cat.catalogue_path() == tmp_path / "home/.local/share/saucer-hil/catalogue.sqlite"
+    monkeypatch.setenv("XDG_DATA_HOME", "relative/is/ignored")  # the XDG specification
+    assert cat.catalogue_path().parent == tmp_path / "home/.local/share/saucer-hil"
+    monkeypatch.setenv(cat.CATALOGUE_ENV, str(tmp_path / "set.sqlite"))
+    assert cat.catalogue_path() == tmp_path / "set.sqlite"
+    assert cat.catalogue_path(tmp_path / "given.sqlite") == tmp_path / "given.sqlite"
