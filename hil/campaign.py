@@ -860,12 +860,18 @@ def _csv_value(v: Any) -> str:
 
 
 def write_table(rows: list[dict[str, Any]], path: Path) -> None:
-    """``flights.csv``: one row per design and flight, floats written exactly (repr)."""
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(CSV_COLUMNS)
-        for r in rows:
-            w.writerow([_csv_value(r[k]) for k in CSV_COLUMNS])
+    """``flights.csv``: one row per design and flight, floats written exactly (repr); through
+    a temporary file and a rename, so a killed run never leaves half a table."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(CSV_COLUMNS)
+            for r in rows:
+                w.writerow([_csv_value(r[k]) for k in CSV_COLUMNS])
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def read_table(path: Path) -> list[dict[str, str]]:
