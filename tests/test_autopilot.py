@@ -657,3 +657,68 @@ def test_validators_fast_test_agrees_with_the_reasoned_one():
             rng.randint(-2 * 10**9, 2 * 10**9), rng.randint(-2 * 10**6, 6 * 10**7),
             0, 0, 0, 0, 0, 0, 0, 0)  # fmt: skip
         assert (wire._validate_hil_state(h) is None) == (wire._reason_hil_state(h) is None)
+
+
+# ----------------------------------------------------------------------------- PX4's rules
+
+
+def test_takeoff_altitude_clamped_as_px4_does(station):
+    """NAV_TAKEOFF's param7 is MSL; PX4's navigator raises it to MIS_TAKEOFF_ALT above the
+    vehicle and says so (CRITICAL when a lower altitude was asked for, INFO when none was):
+    MAVProxy's ``takeoff 4`` with home at 400 m climbs 2.5 m, as with PX4."""
+    ap, gcs = station
+    got = exchange(ap, gcs, command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), "COMMAND_ACK")
+    assert ack_of(got, M.MAV_CMD_COMPONENT_ARM_DISARM) == ACCEPTED
+    nan = math.nan
+    got = exchange(ap, gcs, command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, 0, 0, 4.0),
+                   "STATUSTEXT")  # fmt: skip
+    assert ack_of(got, M.MAV_CMD_NAV_TAKEOFF) == ACCEPTED
+    texts = [m for m in got if m.get_type() == "STATUSTEXT"]
+    assert texts[-1].text == "Using minimum takeoff altitude: 2.50 m"
+    assert texts[-1].severity == M.MAV_SEVERITY_CRITICAL
+    assert ap.sm.target().pos_ned[2] == pytest.approx(-2.5)
+    got = exchange(ap, gcs, command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, 0, 0, 410.0),
+                   "COMMAND_ACK")  # fmt: skip
+    assert ack_of(got, M.MAV_CMD_NAV_TAKEOFF) == ACCEPTED
+    assert ap.sm.target().pos_ned[2] == pytest.approx(-10.0)  # above the minimum: as asked
+    assert not any(m.get_type() == "STATUSTEXT" and "minimum" in m.text for m in got)
+    ap.params.set("MIS_TAKEOFF_ALT", 4.0)
+    got = exchange(ap, gcs, command(M.MAV_CMD_NAV_TAKEOFF, *[nan] * 7), "STATUSTEXT")
+    texts = [m for m in got if m.get_type() == "STATUSTEXT" and "minimum" in m.text]
+    assert texts[-1].text == "Using minimum takeoff altitude: 4.00 m"
+    assert texts[-1].severity == M.MAV_SEVERITY_INFO
+    assert ap.sm.target().pos_ned[2] == pytest.approx(-4.0)
+
+
+def test_home_position_from_the_first_position():
+    """Home is the first valid position (the origin), before the estimator is up: a request
+    is refused only while there is none."""
+    from hil.autopilot.commands import CommandContext, handle_command
+
+    ap = Autopilot([f"udpout:127.0.0.1:{free_udp_port()}"])
+    try:
+        def request_home():
+            ctx = CommandContext(ap.sm, ap.status(), ap.links[0].streams, ap.build, ap._to_ned,
+                                 None)  # fmt: skip
+            return handle_command(ctx, command(M.MAV_CMD_REQUEST_MESSAGE, 242))
+
+        assert request_home().result == TEMPORARILY_REJECTED
+        ap.set_origin(Home(47.0, 8.0, 400.0))
+        reply = request_home()
+        assert reply.result == ACCEPTED
+        assert reply.after[0].latitude == 470000000 and reply.after[0].altitude == 400000
+    finally:
+        ap.close()
+
+
+def test_long_statustext_is_chunked_as_px4_does():
+    text = "x" * 45 + " the fifty-first character and more, to a third chunk" + "y" * 20
+    chunks = tm.statustexts(M.MAV_SEVERITY_WARNING, text)
+    assert len(chunks) == 3 and len({c.id for c in chunks}) == 1 and chunks[0].id != 0
+    assert [c.chunk_seq for c in chunks] == [0, 1, 2]
+    assert "".join(c.text for c in chunks) == text
+    exact = tm.statustexts(M.MAV_SEVERITY_INFO, "z" * 100)
+    assert [len(c.text) for c in exact] == [50, 50, 0]  # an empty chunk ends it
+    assert tm.statustexts(M.MAV_SEVERITY_INFO, "short")[0].id == 0
+    for c in chunks + exact:
+        c.pack(M.MAVLink(None, 1, 1))

@@ -116,3 +116,112 @@ def test_report_limiter_counts_what_it_holds_back():
     assert lim.allow("a", 3.2) is None
     assert lim.allow("a", 4.1) == 1  # the next report carries the count
     assert lim.suppressed == 3
+
+
+# ----------------------------------------------------------------------------- handshake
+
+PROTOCOL_VERSION_XML = """<?xml version="1.0"?>
+<mavlink>
+  <version>3</version>
+  <dialect>0</dialect>
+  <messages>
+    <message id="300" name="PROTOCOL_VERSION">
+      <description>Version and capability of protocol version.</description>
+      <field type="uint16_t" name="version">Currently active MAVLink version number * 100</field>
+      <field type="uint16_t" name="min_version">Minimum MAVLink version supported</field>
+      <field type="uint16_t" name="max_version">Maximum MAVLink version supported</field>
+      <field type="uint8_t[8]" name="spec_version_hash">first 8 bytes of the git hash</field>
+      <field type="uint8_t[8]" name="library_version_hash">first 8 bytes of the git hash</field>
+    </message>
+  </messages>
+</mavlink>
+"""
+
+
+@pytest.fixture(scope="module")
+def protocol_version_dialect(tmp_path_factory):
+    """A parser for PROTOCOL_VERSION that pymavlink's own generator builds from the message's
+    MAVLink XML definition (pymavlink 2.4's dialects no longer carry the message): a second
+    implementation of its fields and CRC extra."""
+    import importlib.util
+
+    from pymavlink.generator import mavgen
+
+    folder = tmp_path_factory.mktemp("dialect")
+    xml = folder / "protocol_version.xml"
+    xml.write_text(PROTOCOL_VERSION_XML)
+    out = folder / "protocol_version_dialect.py"
+    mavgen.mavgen(mavgen.Opts(str(out), wire_protocol="2.0", language="Python3",
+                              validate=False), [str(xml)])  # fmt: skip
+    spec = importlib.util.spec_from_file_location("protocol_version_dialect", out)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.MAVLink_protocol_version_message.crc_extra == 217  # MAVLink's C headers
+    return module
+
+
+def raw_answers(client, send, seconds: float = 1.5) -> list[bytes]:
+    """The datagrams that arrive within ``seconds`` after ``send()`` (retried once a second)."""
+    import select
+
+    sock = client.m.port
+    out: list[bytes] = []
+    end = time.monotonic() + seconds
+    next_send = 0.0
+    while time.monotonic() < end:
+        if time.monotonic() >= next_send:
+            send()
+            next_send = time.monotonic() + 1.0
+        client.heartbeat()
+        if select.select([sock], [], [], 0.02)[0]:
+            out.append(sock.recv(65536))
+    return out
+
+
+def parse(datagrams: list[bytes], dialect) -> list:
+    parser = dialect.MAVLink(None)
+    parser.robust_parsing = True
+    msgs = []
+    for d in datagrams:
+        msgs += [m for m in parser.parse_buffer(d) or [] if m.get_type() != "BAD_DATA"]
+    return msgs
+
+
+def test_protocol_version_handshake(fc, protocol_version_dialect):
+    """QGroundControl's connect: MAV_CMD_REQUEST_PROTOCOL_VERSION (519), and REQUEST_MESSAGE
+    for PROTOCOL_VERSION (300): ACCEPTED, then PROTOCOL_VERSION saying MAVLink 2."""
+    mav = fc.m.mav
+    for send in (lambda: mav.command_long_send(1, 1, 519, 0, 1, 0, 0, 0, 0, 0, 0),
+                 lambda: mav.command_long_send(1, 1, 512, 0, 300, 0, 0, 0, 0, 0, 0)):  # fmt: skip
+        raw = raw_answers(fc, send)
+        acks = [m for m in parse(raw, M) if m.get_type() == "COMMAND_ACK"
+                and m.command in (519, 512)]  # fmt: skip
+        assert acks and all(a.result == ACCEPTED for a in acks), acks
+        versions = [m for m in parse(raw, protocol_version_dialect)
+                    if m.get_type() == "PROTOCOL_VERSION"]  # fmt: skip
+        assert versions, "no PROTOCOL_VERSION"
+        v = versions[0]
+        assert (v.version, v.min_version, v.max_version) == (200, 100, 200)
+    raw = raw_answers(fc, lambda: mav.command_long_send(1, 1, 519, 0, 7, 0, 0, 0, 0, 0, 0))
+    acks = [m for m in parse(raw, M) if m.get_type() == "COMMAND_ACK" and m.command == 519]
+    assert acks and acks[0].result == DENIED  # param1: 0 or 1 only
+
+
+def test_request_message_for_a_message_interval(fc):
+    """REQUEST_MESSAGE 244 with param2 the message asked about: MESSAGE_INTERVAL."""
+    got = []
+
+    def done(m) -> bool:
+        if m.get_type() == "MESSAGE_INTERVAL" and m.message_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            got.append(m.interval_us)
+        return bool(got)
+
+    fc.m.mav.command_long_send(1, 1, 512, 0, 244, M.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0)
+    assert fc.pump(3.0, done) and got[0] == 20_000
+
+
+def test_home_position_answered_in_flight(fc):
+    got = []
+    fc.m.mav.command_long_send(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0)
+    assert fc.pump(3.0, lambda m: m.get_type() == "HOME_POSITION" and not got.append(m))
+    assert got[0].latitude != 0 and abs(got[0].z) < 0.5

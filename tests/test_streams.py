@@ -248,17 +248,18 @@ def test_stream_clock_runs_on_wall_time_while_the_simulation_stalls():
         wall += 0.001
         assert clock.read(wall, sim) >= before
     assert clock.stalled
-    assert clock.read(wall, sim) == pytest.approx(4.0, abs=0.002)
+    # wall time from the stall's detection, 0.25 s after the simulation's last step
+    assert clock.read(wall, sim) == pytest.approx(3.75, abs=0.002)
     # the simulation moves again: from where the clock is, the stall counted once
     wall += 0.004
     sim += 3.004  # a real-time simulator that went on meanwhile
-    assert clock.read(wall, sim) == pytest.approx(4.004, abs=0.002)
+    assert clock.read(wall, sim) == pytest.approx(3.754, abs=0.002)
     assert not clock.stalled
     wall += 0.004
     sim += 0.004
-    assert clock.read(wall, sim) == pytest.approx(4.008, abs=0.002)
+    assert clock.read(wall, sim) == pytest.approx(3.758, abs=0.002)
     # a new simulation (time goes back): the clock does not
     wall += 0.004
-    assert clock.read(wall, 0.0) == pytest.approx(4.008, abs=0.002)
+    assert clock.read(wall, 0.0) == pytest.approx(3.758, abs=0.002)
     wall += 0.004
-    assert clock.read(wall, 0.004) == pytest.approx(4.012, abs=0.002)
+    assert clock.read(wall, 0.004) == pytest.approx(3.762, abs=0.002)

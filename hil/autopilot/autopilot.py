@@ -70,8 +70,10 @@ class Autopilot:
 
     Parameters
     ----------
-    gcs_urls : sequence of str
-        pymavlink connection strings, one link each (default: UDP 14550 and 14540 on 127.0.0.1).
+    gcs_urls : sequence of str or Link
+        pymavlink connection strings, one link each (default: UDP 14550 and 14540 on 127.0.0.1),
+        or links already open as these are (system 1, component 1, other systems only, 2 s
+        timeout, ``signing_key``): ``hil-fc`` hands over the ground links it booted on.
     params : ParamRegistry, optional
         Registry to serve (default :func:`default_registry`); the control law adds its tunables.
     health : SensorHealth, optional
@@ -101,6 +103,7 @@ class Autopilot:
         self.mission = MissionManager(self)
         self.links = [
             GcsLink(
+                url if isinstance(url, Link) else  # hil-fc hands over the links it booted on
                 Link(url, source_system=SYSID, source_component=COMPID, name=f"gcs {url}",
                      accept_sysid=lambda s: s != SYSID, timeout_s=2.0,
                      signing_key=signing_key)
@@ -133,10 +136,14 @@ class Autopilot:
     # ------------------------------------------------------------------ inputs from the FC
 
     def set_origin(self, origin: Home) -> None:
-        """Set the local NED origin (first GPS fix, or truth)."""
+        """Set the local NED origin (first GPS fix, or truth). The first valid position is
+        also home until arming sets it again (as PX4 sets home from its first valid global
+        position), so HOME_POSITION is answered from then on, before the estimator is up."""
         if self.origin is None:
             log.info("origin %.7f %.7f %.2f m", origin.lat_deg, origin.lon_deg, origin.alt_m)
         self.origin = origin
+        if self.home_ned is None:
+            self._set_home(np.zeros(3))
 
     def update_vehicle(
         self,
@@ -399,6 +406,8 @@ class Autopilot:
             return tm.extended_sys_state(self.sm.landed_state)
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return tm.autopilot_version()
+        if msg_id == tm.ProtocolVersionMessage.id:
+            return tm.protocol_version()
         if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
             if self.home is None:
                 return None

@@ -4,9 +4,9 @@
 command                             answer
 ==================================  ===============================================================
 400 COMPONENT_ARM_DISARM            param1 1 arm / 0 disarm, param2 21196 forces a disarm in air
-22  NAV_TAKEOFF                     param7 altitude MSL (NaN: MIS_TAKEOFF_ALT above home),
-                                    param5/6 lat/lon (NaN or 0: here); COMMAND_INT: frame 0/5 MSL,
-                                    3/6 above home
+22  NAV_TAKEOFF                     param7 altitude MSL, at least MIS_TAKEOFF_ALT above the
+                                    vehicle (as PX4; NaN: that minimum), param5/6 lat/lon (NaN or
+                                    0: here); COMMAND_INT: frame 0/5 MSL, 3/6 above home
 21  NAV_LAND                        param5/6 lat/lon (NaN or 0: here)
 17  NAV_LOITER_UNLIM                hold
 176 DO_SET_MODE                     param1 with bit 1 (custom), PX4 AUTO: LOITER hold,
@@ -14,7 +14,9 @@ command                             answer
 511 SET_MESSAGE_INTERVAL            param1 message id, param2 interval us (-1 off, 0 default),
                                     on the link the request came from
 510 GET_MESSAGE_INTERVAL            MESSAGE_INTERVAL
-512 REQUEST_MESSAGE                 param1 message id (streams, HOME_POSITION, AUTOPILOT_VERSION)
+512 REQUEST_MESSAGE                 param1 message id (streams, HOME_POSITION, AUTOPILOT_VERSION,
+                                    PROTOCOL_VERSION 300; MESSAGE_INTERVAL 244 of param2's id)
+519 REQUEST_PROTOCOL_VERSION        param1 0 or 1: PROTOCOL_VERSION (MAVLink 2, 1 understood)
 520 REQUEST_AUTOPILOT_CAPABILITIES  AUTOPILOT_VERSION
 410 GET_HOME_POSITION               HOME_POSITION
 anything else                       UNSUPPORTED
@@ -41,7 +43,7 @@ from hil.autopilot.state_machine import (
     Outcome,
     Status,
 )
-from hil.autopilot.telemetry import StreamScheduler
+from hil.autopilot.telemetry import StreamScheduler, statustexts
 from hil.wire import mavlink2
 
 __all__ = ["CommandContext", "handle_command"]
@@ -52,6 +54,7 @@ UNSUPPORTED = mavlink2.MAV_RESULT_UNSUPPORTED
 FORCE_DISARM_MAGIC = 21196
 
 C = mavlink2
+PROTOCOL_VERSION = 300  # message id (not in pymavlink's dialects: telemetry.ProtocolVersionMessage)
 RELATIVE_FRAMES = (C.MAV_FRAME_GLOBAL_RELATIVE_ALT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 MSL_FRAMES = (C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT)
 
@@ -68,6 +71,10 @@ class CommandContext:
     build: Callable[[int], Any]
     to_ned: Callable[[float, float], tuple[float, float] | None]
     home_alt_m: float | None
+
+    def params_get(self, name: str) -> float:
+        """A parameter's value."""
+        return self.sm.params.get(name)
 
 
 @dataclass
@@ -108,6 +115,11 @@ def _from_outcome(o: Outcome) -> CommandReply:
 
 
 def _takeoff(ctx: CommandContext, msg: Any) -> CommandReply:
+    """NAV_TAKEOFF as PX4's navigator takes it: param7 is an altitude above mean sea level
+    (COMMAND_INT: as its frame says), raised to at least MIS_TAKEOFF_ALT above the vehicle's
+    altitude, with PX4's STATUSTEXT "Using minimum takeoff altitude" (CRITICAL when a lower
+    altitude was asked for, INFO when none was). So MAVProxy's ``takeoff 4`` (param7 = 4 m
+    MSL, far below home) climbs MIS_TAKEOFF_ALT, as with PX4."""
     p, frame, lat, lon = _params(msg)
     alt = p[6]
     rel: float | None = None
@@ -125,7 +137,22 @@ def _takeoff(ctx: CommandContext, msg: Any) -> CommandReply:
         return CommandReply(DENIED, err)
     if ctx.status.pos_ned is None:
         return CommandReply(TEMPORARILY_REJECTED, "no position estimate")
-    return _from_outcome(ctx.sm.takeoff(ctx.status, rel, ne))
+    notes: list[Any] = []
+    if ctx.sm.armed:  # (disarmed, the state machine refuses: home is set when arming)
+        minimum_alt = ctx.params_get("MIS_TAKEOFF_ALT")
+        minimum = ctx.sm.altitude(ctx.status.pos_ned) + minimum_alt
+        text = f"Using minimum takeoff altitude: {minimum_alt:.2f} m"
+        if rel is None:
+            notes = statustexts(C.MAV_SEVERITY_INFO, text)
+            rel = minimum
+        elif rel < minimum:
+            if rel < minimum - 0.1:  # PX4 does not complain about less than 10 cm
+                notes = statustexts(C.MAV_SEVERITY_CRITICAL, text)
+            rel = minimum
+    reply = _from_outcome(ctx.sm.takeoff(ctx.status, rel, ne))
+    if reply.result == ACCEPTED:
+        reply.after = notes
+    return reply
 
 
 def _land(ctx: CommandContext, msg: Any) -> CommandReply:
@@ -165,9 +192,14 @@ def _set_mode(ctx: CommandContext, msg: Any) -> CommandReply:
     return CommandReply(DENIED, f"mode main {main} sub {sub} not supported")
 
 
-def _request_message(ctx: CommandContext, msg_id: float) -> CommandReply:
-    if not math.isfinite(msg_id) or msg_id < 0:
-        return CommandReply(DENIED, "bad message id")
+def _request_message(ctx: CommandContext, msg_id: float, param2: float = 0.0) -> CommandReply:
+    if _message_id(msg_id) is None:
+        return CommandReply(DENIED, f"bad message id {msg_id}")
+    if msg_id == mavlink2.MAVLINK_MSG_ID_MESSAGE_INTERVAL:  # param2: the message asked about
+        about = _message_id(param2)
+        if about is None:
+            return CommandReply(DENIED, f"bad message id {param2}")
+        return CommandReply(ACCEPTED, after=[_interval_message(ctx, about)])
     out = ctx.build(int(msg_id))
     if out is NotImplemented:
         return CommandReply(UNSUPPORTED, f"message {int(msg_id)} not available")
@@ -221,7 +253,13 @@ def handle_command(ctx: CommandContext, msg: Any) -> CommandReply:
         if cmd == C.MAV_CMD_GET_MESSAGE_INTERVAL:
             return _message_interval(ctx, msg, get=True)
         if cmd == C.MAV_CMD_REQUEST_MESSAGE:
-            return _request_message(ctx, _params(msg)[0][0])
+            p = _params(msg)[0]
+            return _request_message(ctx, p[0], p[1])
+        if cmd == C.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            p = _params(msg)[0]
+            if p[0] not in (0.0, 1.0):
+                return CommandReply(DENIED, f"param1 {p[0]}: 0 or 1")
+            return _request_message(ctx, PROTOCOL_VERSION)
         if cmd == C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return _request_message(ctx, C.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         if cmd == C.MAV_CMD_GET_HOME_POSITION:

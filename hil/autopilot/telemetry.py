@@ -8,6 +8,7 @@ message intervals (SET_MESSAGE_INTERVAL changes them) and says which streams are
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 import numpy as np
@@ -28,6 +29,7 @@ __all__ = [
     "gps_raw_int",
     "home_position",
     "local_position_ned",
+    "protocol_version",
     "servo_output_raw",
     "statustexts",
     "sys_status",
@@ -301,6 +303,54 @@ def autopilot_version(uid: int = 0x5A0C_E200_0000_0001) -> object:
 _text_id = 0  # STATUSTEXT.id of the last chunked text
 
 
+class ProtocolVersionMessage(mavlink2.MAVLink_message):
+    """PROTOCOL_VERSION (300), which the dialects of pymavlink 2.4 no longer carry (MAVLink
+    marked it deprecated in 2025) while QGroundControl still asks for it on connect
+    (MAV_CMD_REQUEST_PROTOCOL_VERSION). Fields and CRC extra (217) as MAVLink's generated C
+    headers have them; tests/test_px4_commands.py decodes it with a parser pymavlink's
+    generator builds from the message's XML definition."""
+
+    id = 300
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash",
+                  "library_version_hash"]  # fmt: skip
+    ordered_fieldnames = fieldnames
+    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: dict[str, str] = {}
+    fieldenums_by_name: dict[str, str] = {}
+    fieldunits_by_name: dict[str, str] = {}
+    native_format = bytearray(b"<HHHBB")
+    orders = [0, 1, 2, 3, 4]
+    lengths = [1, 1, 1, 8, 8]
+    array_lengths = [0, 0, 0, 8, 8]
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8B8B")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, version: int, min_version: int, max_version: int,
+                 spec_version_hash: bytes = bytes(8),
+                 library_version_hash: bytes = bytes(8)) -> None:  # fmt: skip
+        mavlink2.MAVLink_message.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self._instance_field = self.instance_field
+        self._instance_offset = self.instance_offset
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+        self.spec_version_hash = list(spec_version_hash)
+        self.library_version_hash = list(library_version_hash)
+
+    def pack(self, mav: object, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(
+            self.version, self.min_version, self.max_version, *self.spec_version_hash,
+            *self.library_version_hash), force_mavlink1=force_mavlink1)  # fmt: skip
+
+
+def protocol_version() -> ProtocolVersionMessage:
+    """PROTOCOL_VERSION: MAVLink 2 in use (200), 1 and 2 understood (100..200), as PX4 answers;
+    the git hashes of the specification and library are not known here (zeros)."""
+    return ProtocolVersionMessage(200, 100, 200)
+
+
 def statustexts(severity: int, text: str) -> list[object]:
     """STATUSTEXT of any length: one message, or MAVLink 2 chunks of 50 characters (as PX4
     sends a long text: the same ``id``, ``chunk_seq`` 0, 1, ...; a chunk shorter than 50
@@ -324,10 +374,10 @@ class StreamClock:
     While simulated time advances (lockstep at any speed, or a real-time simulator), the clock
     advances with it, as PX4's does (its clock is the simulator's): a ground station sees a
     10 Hz position at 10 Hz of flight, however fast or slow the lockstep runs. Once simulated
-    time has not moved for ``stall_s`` of wall time, the clock runs on wall time (from the last
-    step of the simulation, so nothing is lost), so heartbeats and health keep coming; when
-    the simulation moves again the clock follows it from where it is (the stall is not counted
-    twice).
+    time has not moved for ``stall_s`` of wall time, the clock runs on wall time, so heartbeats
+    and health keep coming (the streams pause ``stall_s`` once, rather than skip what fell in
+    it); when the simulation moves again the clock follows it from where it is (the stall is
+    not counted twice).
 
     Simulated time moves in 4 ms steps while the flight controller steps every millisecond or
     two: taking the larger of the wall and simulated increments at every call (as this clock
@@ -361,8 +411,10 @@ class StreamClock:
             self._moved_at = self._counted_to = now
             self._stalled = False
         elif now - self._moved_at > self.stall_s:
-            self._stalled = True
-            if now > self._counted_to:
+            if not self._stalled:  # from now on: the streams pause stall_s, none is skipped
+                self._stalled = True
+                self._counted_to = now
+            elif now > self._counted_to:
                 self._value += now - self._counted_to
                 self._counted_to = now
         return self._value
