@@ -23,6 +23,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from controller.land_detector import LandDetector
+from controller.spoolup import (
+    COM_SPOOLUP_TIME_S,
+    IDLE_THROTTLE_FRACTION,
+    MAX_YAW_FEEDFORWARD,
+    MPC_TKO_RAMP_T_S,
+    RotorModel,
+    default_rotor_model,
+)
+
 N_ATT_STATES = 9
 ATT_STATE_NAMES = ("phi_err", "theta_err", "psi_err", "p", "q", "r",
                    "int_phi_err", "int_theta_err", "int_psi_err")
@@ -88,7 +98,7 @@ class OuterLoopGains:
 
     pos_p: float = 0.6  # (m/s)/m
     vel_p: float = 1.0  # (m/s^2)/(m/s)
-    vel_i: float = 0.15  # (m/s^2)/m
+    vel_i: float = 0.6  # (m/s^2)/m; integral of the velocity error, i.e. of the position error
     alt_p: float = 1.2  # (m/s)/m
     vz_p: float = 3.0  # (m/s^2)/(m/s)
     vz_i: float = 1.5  # (m/s^2)/m
@@ -140,16 +150,31 @@ class PidAttitude(StateFeedbackAttitude):
         super().__init__(K, vane_trim, int_limit)
 
 
-MODES = ("idle", "fly", "attitude")
-_MODE_CODE = {"idle": 0, "fly": 1, "attitude": 2}
+DESCENT_COMMANDED_M = 0.5  # target this far below the vehicle: a descent is commanded
+_DESCENT_COMMANDED_M = DESCENT_COMMANDED_M  # (a global numba reads as a constant)
 
-# Layout of the per-vehicle state row of the kernel (one float64 row per vehicle).
+MODES = ("idle", "fly", "attitude", "touchdown")
+_MODE_CODE = {"idle": 0, "fly": 1, "attitude": 2, "touchdown": 3}
+# "touchdown": the land detector has found ground contact (controller/land_detector.py): level
+# attitude setpoint, no horizontal loops, integrators held, throttle cut.
+
+# Layout of the per-vehicle state row of the kernel (one float64 row per vehicle): attitude
+# integrators, velocity and climb-rate integrators, saturation flags, attitude setpoint, the
+# commands and their saturation, the time spent spooling up on the ground, whether the vehicle
+# has left the ground since the reset (0/1), the predicted rotor speed (rad/s).
 _XI, _VEL_INT, _VZ_INT, _SATURATED, _ATT_SP, _U, _SAT = 0, 3, 5, 6, 9, 12, 16
-N_LAW_STATE = 20
+_SPOOL, _FLOWN, _OMEGA = 20, 21, 22
+N_LAW_STATE = 23
 # Layout of the configuration vector: outer-loop gains (OuterLoopGains order), hover throttle,
-# gravity, dt, integrator limit, K (3 x 9, row major), vane trim (3), drives (3 x 3, 0/1).
+# gravity, dt, integrator limit, K (3 x 9, row major), vane trim (3), drives (3 x 3, 0/1), then
+# the spool-up (spool-up time, idle throttle, take-off ramp time) and the rotor model
+# (controller/spoolup.py: inertia, motor lag, omega_max, shaft torque bound, hover speed, hover
+# torque, yaw moment per unit yaw command in hover, largest yaw feed-forward).
 _C_HOVER, _C_G, _C_DT, _C_INT_LIMIT, _C_K, _C_TRIM, _C_DRIVES = 10, 11, 12, 13, 14, 41, 44
-N_LAW_CONFIG = 53
+_C_SPOOL_T, _C_IDLE, _C_RAMP_T = 53, 54, 55
+_C_JR, _C_TAU_M, _C_WMAX, _C_TMAX, _C_W_HOVER, _C_Q_HOVER, _C_YAW_AUTH, _C_FF_MAX = (
+    56, 57, 58, 59, 60, 61, 62, 63)
+N_LAW_CONFIG = 64
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,14 +206,24 @@ def _law_vehicle(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent
     sp = min(1.0, max(-1.0, 2.0 * (qw * qy - qz * qx)))
     pitch = math.asin(sp)
     yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    airborne = -pd > clearance
+    touchdown = mode == 3
+    # back on the ground under a commanded descent (the feet hold the attitude; the vanes,
+    # fighting them, would only saturate): vanes neutral, as on a touchdown
+    grounded = touchdown or (st[_FLOWN] != 0.0 and -pd <= clearance
+                             and td - pd > _DESCENT_COMMANDED_M)
+    airborne = -pd > clearance and not touchdown
+    # a law reset in the air (a hover start) has no spool-up; its rotor is at speed
+    started_airborne = airborne and st[_FLOWN] == 0.0 and st[_SPOOL] == 0.0
+    if airborne:
+        st[_FLOWN] = 1.0
     # altitude loop: NED down error -> climb rate setpoint -> vertical acceleration
     vz_sp = min(max_descent, max(-max_climb, alt_p * (td - pd)))
     evz = vz_sp - veld
     if airborne:
         st[_VZ_INT] = min(2.0, max(-2.0, st[_VZ_INT] + evz * dt))
     a_down = min(max_az, max(-max_az, vz_p * evz + vz_i * st[_VZ_INT]))
-    # horizontal loops: position -> velocity -> acceleration -> tilt setpoint
+    # horizontal loops: position -> velocity -> acceleration -> tilt setpoint (none in
+    # touchdown: the setpoints slew to level, as PX4 turns the horizontal thrust off)
     an = 0.0
     ae = 0.0
     if mode == 1 and airborne:
@@ -200,8 +235,16 @@ def _law_vehicle(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent
             ve *= max_speed / spd
         en = vn - veln
         ee = ve - vele
-        st[_VEL_INT] = min(3.0, max(-3.0, st[_VEL_INT] + en * dt))
-        st[_VEL_INT + 1] = min(3.0, max(-3.0, st[_VEL_INT + 1] + ee * dt))
+        # anti-windup: the integral alone may ask for at most the tilt limit's acceleration,
+        # and it stops growing while the demand it adds to is beyond that limit
+        a_lim = g0 * math.tan(max_tilt)
+        i_lim = a_lim / vel_i if vel_i > 0.0 else 0.0
+        an = vel_p * en + vel_i * st[_VEL_INT]
+        ae = vel_p * ee + vel_i * st[_VEL_INT + 1]
+        if not (abs(an) >= a_lim and an * en > 0.0):
+            st[_VEL_INT] = min(i_lim, max(-i_lim, st[_VEL_INT] + en * dt))
+        if not (abs(ae) >= a_lim and ae * ee > 0.0):
+            st[_VEL_INT + 1] = min(i_lim, max(-i_lim, st[_VEL_INT + 1] + ee * dt))
         an = vel_p * en + vel_i * st[_VEL_INT]
         ae = vel_p * ee + vel_i * st[_VEL_INT + 1]
     cy = math.cos(yaw)
@@ -229,21 +272,54 @@ def _law_vehicle(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent
             if not blocked:
                 e = e0 if j == 0 else (e1 if j == 1 else e2)
                 st[_XI + j] = min(int_limit, max(-int_limit, st[_XI + j] + e * dt))
+    # throttle: thrust ~ throttle^2 about hover; divide out the tilt
+    tilt_cos = max(0.5, math.cos(roll) * math.cos(pitch))
+    ratio = max(0.0, (g0 - a_down) / g0 / tilt_cos)
+    thr = hover * math.sqrt(ratio)
+    if st[_FLOWN] == 0.0 and not touchdown:
+        # spool-up from rest to idle, then the take-off ramp of the throttle ceiling to full
+        st[_SPOOL] += dt
+        tau = st[_SPOOL]
+        idle = cfg[_C_IDLE]
+        if tau < cfg[_C_SPOOL_T]:
+            ceiling = idle * tau / cfg[_C_SPOOL_T]
+        else:
+            ceiling = idle + (1.0 - idle) * min(1.0, (tau - cfg[_C_SPOOL_T]) / cfg[_C_RAMP_T])
+        thr = min(thr, ceiling)
+    if touchdown:
+        thr = 0.0
+    st[_SAT] = 1.0 if thr >= 1.0 else 0.0
+    thr = min(1.0, max(0.0, thr))
+    st[_U] = thr
+    # the rotor as the law models it: speed lag to this throttle within the shaft torque bound;
+    # its predicted spin-up reaction on the body (inertia x spin-up) fed forward to the yaw
+    # vanes, whose moment scales with the outflow's dynamic pressure, ~ rotor speed^2
+    if started_airborne:
+        st[_OMEGA] = thr * cfg[_C_WMAX]
+    w = st[_OMEGA]
+    w_rel = w / cfg[_C_W_HOVER]
+    load = cfg[_C_Q_HOVER] * w_rel * w_rel
+    w_dot = (thr * cfg[_C_WMAX] - w) / cfg[_C_TAU_M]
+    w_dot = min((cfg[_C_TMAX] - load) / cfg[_C_JR], max((-cfg[_C_TMAX] - load) / cfg[_C_JR],
+                                                          w_dot))
+    st[_OMEGA] = max(0.0, w + w_dot * dt)
+    yaw_ff = 0.0
+    if not touchdown:
+        yaw_ff = -cfg[_C_JR] * w_dot / (cfg[_C_YAW_AUTH] * max(0.1, w_rel * w_rel))
+        yaw_ff = min(cfg[_C_FF_MAX], max(-cfg[_C_FF_MAX], yaw_ff))
     for k in range(3):
         r = _C_K + 9 * k
         v = (cfg[_C_TRIM + k] + cfg[r] * e0 + cfg[r + 1] * e1 + cfg[r + 2] * e2
              + cfg[r + 3] * wx + cfg[r + 4] * wy + cfg[r + 5] * wz
              + cfg[r + 6] * st[_XI] + cfg[r + 7] * st[_XI + 1] + cfg[r + 8] * st[_XI + 2])
+        if k == 2:
+            v += yaw_ff
+        if grounded:
+            v = 0.0
         s = 1.0 if abs(v) >= 1.0 else 0.0
         st[_SATURATED + k] = s
         st[_SAT + k + 1] = s
         st[_U + k + 1] = min(1.0, max(-1.0, v))
-    # throttle: thrust ~ throttle^2 about hover; divide out the tilt
-    tilt_cos = max(0.5, math.cos(roll) * math.cos(pitch))
-    ratio = max(0.0, (g0 - a_down) / g0 / tilt_cos)
-    thr = hover * math.sqrt(ratio)
-    st[_SAT] = 1.0 if thr >= 1.0 else 0.0
-    st[_U] = min(1.0, max(0.0, thr))
     st[_ATT_SP] = phi_sp
     st[_ATT_SP + 1] = theta_sp
     st[_ATT_SP + 2] = yaw_sp
@@ -253,7 +329,8 @@ def _law_vehicle(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent
 @njit(cache=True, error_model="numpy")
 def _law_kernel(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent, max_speed, cfg,
                 st):
-    """:func:`_law_vehicle` for N vehicles (arrays with a leading axis N, ``st`` (N, 20))."""
+    """:func:`_law_vehicle` for N vehicles (arrays with a leading axis N, ``st``
+    (N, :data:`N_LAW_STATE`))."""
     for i in range(pos.shape[0]):
         _law_vehicle(pos[i], vel[i], quat[i], rates[i], tpos[i], tyaw[i], mode, max_climb,
                      max_descent, max_speed, cfg, st[i])
@@ -273,11 +350,17 @@ class FlightControlLaw:
     gravity : m/s^2
     gains : outer-loop gains
     dt : control period (s), 1/250 by default
+    rotor : the rotor model of the spool-up's yaw feed-forward (controller/spoolup.py);
+        default: the paper's parameter file's
+    spoolup_time : from rest to idle throttle at take-off (s, PX4's COM_SPOOLUP_TIME)
+    takeoff_ramp_time : throttle ceiling from idle to full (s, PX4's MPC_TKO_RAMP_T)
     """
 
     def __init__(self, attitude: StateFeedbackAttitude, hover_throttle: float,
                  gravity: float = 9.80665, gains: OuterLoopGains | None = None,
-                 dt: float = 1.0 / 250.0) -> None:
+                 dt: float = 1.0 / 250.0, rotor: RotorModel | None = None,
+                 spoolup_time: float = COM_SPOOLUP_TIME_S,
+                 takeoff_ramp_time: float = MPC_TKO_RAMP_T_S) -> None:
         if not 0.0 < hover_throttle < 1.0:
             raise ValueError(f"hover throttle must be in (0, 1), got {hover_throttle}")
         self.attitude = attitude
@@ -286,12 +369,20 @@ class FlightControlLaw:
         self.gains = gains or OuterLoopGains()
         g = self.gains
         self.dt = float(dt)
+        if not (spoolup_time > 0.0 and takeoff_ramp_time > 0.0):
+            raise ValueError(f"spool-up and take-off ramp times must be positive, got "
+                             f"{spoolup_time} and {takeoff_ramp_time} s")
+        self.rotor = rotor or default_rotor_model()
+        m = self.rotor
         self._cfg = np.concatenate([
             [g.pos_p, g.vel_p, g.vel_i, g.alt_p, g.vz_p, g.vz_i, g.max_tilt, g.max_accel_z,
              g.ground_clearance, g.max_tilt_rate],
             [self.hover_throttle, self.g, self.dt, attitude.int_limit],
             np.asarray(attitude.K, float).ravel(), np.asarray(attitude.trim, float).ravel(),
             np.asarray(attitude.drives, float).ravel(),
+            [spoolup_time, IDLE_THROTTLE_FRACTION * self.hover_throttle, takeoff_ramp_time],
+            [m.inertia, m.motor_time_constant, m.omega_max, m.max_motor_torque, m.omega_hover,
+             m.torque_hover, m.yaw_moment_per_command, MAX_YAW_FEEDFORWARD],
         ]).astype(float)
         assert self._cfg.shape == (N_LAW_CONFIG,)
         self._n = 0
@@ -387,10 +478,13 @@ class TupleLawAdapter:
     """The law behind the duck-typed interface of ``hil-fc`` (hil/fc_process.py):
     ``update(t_s, estimate, target) -> (throttle, roll, pitch, yaw)`` with the flight state
     machine's target (``pos_ned``, ``yaw``, ``climb_rate_max``, ``descent_rate_max``,
-    optionally ``max_speed``), in mode ``"fly"``."""
+    optionally ``max_speed``), in mode ``"fly"``, and ``"touchdown"`` once its land detector
+    (controller/land_detector.py) finds ground contact under a commanded descent. The offline
+    loop flies take-offs and landings through it too (hil/offline.py)."""
 
     def __init__(self, law: FlightControlLaw) -> None:
         self.law = law
+        self.land = LandDetector(law.hover_throttle)
         self._stepped = False
         # compile the kernel now, not in the first control step of a flight
         law.update(Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]),
@@ -408,6 +502,7 @@ class TupleLawAdapter:
 
     def reset(self) -> None:
         self.law.reset(1)
+        self.land.reset()
         self._stepped = False
 
     def update(self, t_s: float, estimate, target) -> tuple[float, float, float, float]:
@@ -415,12 +510,18 @@ class TupleLawAdapter:
         law = self.law
         if law._n != 1:
             law.reset(1)
+        land = self.land
         # FlightControlLaw.step, without its call: this runs at every control step of hil-fc
-        return _law_vehicle(estimate.pos_ned, estimate.vel_ned, estimate.quat, estimate.rates,
-                            target.pos_ned, float(target.yaw), 1, float(target.climb_rate_max),
-                            float(target.descent_rate_max),
-                            float(getattr(target, "max_speed", _DEFAULT_MAX_SPEED)), law._cfg,
-                            law._st1)
+        out = _law_vehicle(estimate.pos_ned, estimate.vel_ned, estimate.quat, estimate.rates,
+                           target.pos_ned, float(target.yaw), 3 if land.stage else 1,
+                           float(target.climb_rate_max), float(target.descent_rate_max),
+                           float(getattr(target, "max_speed", _DEFAULT_MAX_SPEED)), law._cfg,
+                           law._st1)
+        descending = target.pos_ned[2] - estimate.pos_ned[2] > DESCENT_COMMANDED_M
+        if descending or land.stage:
+            land.update(t_s, estimate.pos_ned, estimate.vel_ned, estimate.rates, out[0],
+                        descending)
+        return out
 
 
 def make_law(gains_path: str | None = None, kind: str | None = None) -> TupleLawAdapter:

@@ -1,5 +1,12 @@
 """The offline closed loop: the nonlinear plant at 1 kHz with the flight control law at 250 Hz,
 no network. Used by ``hil-sim`` and by tests; speaks no MAVLink.
+
+A flight from the ground is flown as ``hil-fc`` flies it: the flight state machine
+(hil/autopilot/state_machine.py, with hil-fc's default parameters) is armed, commanded to take
+off (1 s after the start) and to land (at the scenario's ``land_at``), and the law runs behind
+the same adapter (``controller.law.TupleLawAdapter``: take-off spool-up, the land detector's
+touchdown), on the target the state machine gives, reset when the take-off starts. A hover
+start holds its point (or its attitude) with the law alone.
 """
 
 from __future__ import annotations
@@ -10,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.law import Estimate, FlightControlLaw, Target
-from controller.metrics import attitude_summary
+from controller.law import Command, Estimate, FlightControlLaw, Target, TupleLawAdapter
+from controller.metrics import attitude_summary, position_summary
 from plant.frames import euler_to_quat, quat_to_euler
 from plant.params import SaucerParams
 from plant.scenario import Scenario
@@ -73,7 +80,9 @@ def fly(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
     -------
     FlightRecord
         The time series at 250 Hz and the summary of :func:`controller.metrics.attitude_summary`
-        plus ``diverged`` and ``max_position_error_m``.
+        (settling against the setpoint and against the final value) and
+        :func:`controller.metrics.position_summary`, both up to the land command, plus
+        ``diverged``.
     """
     plant_params = scenario.plant_params(design)
     x0 = initial_state(scenario, design)
@@ -94,9 +103,8 @@ def fly(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
         noise = TruthNoise([scenario.sensor_seed], **scenario.truth_noise)
     data = np.full((n, len(COLUMNS)), np.nan)
     law.reset(1)
-    landed = False
     diverged = False
-    touchdown_t = None
+    flight = _GroundFlight(law, scenario, yaw) if scenario.initial_state == "ground" else None
     for k in range(n):
         t = k / CONTROL_HZ
         truth = Estimate.from_state(t, sim.x)
@@ -105,18 +113,11 @@ def fly(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
             p_, v_, q_, w_ = noise.apply(truth.pos_ned[None], truth.vel_ned[None],
                                          truth.quat[None], truth.rates[None])
             est = Estimate(t, p_[0], v_[0], q_[0], w_[0])
-        mode = "idle" if (landed or (scenario.initial_state == "ground" and t < 1.0)) else (
-            "fly" if scenario.mode == "fly" else "attitude")
-        tgt_pos = hold
-        if scenario.land_at is not None and t >= scenario.land_at and not landed:
-            tgt_pos = np.array([hold[0], hold[1], 2.0])  # below the ground: descend until down
-            if -sim.x[2] < 0.3 and abs(truth.vel_ned[2]) < 0.1:
-                touchdown_t = touchdown_t if touchdown_t is not None else t
-                if t - touchdown_t > 0.5:
-                    landed = True
-            else:
-                touchdown_t = None
-        cmd = law.update(est, Target(pos_ned=tgt_pos, yaw=yaw, mode=mode))
+        if flight is not None:
+            cmd = flight.step(t, est)
+        else:
+            cmd = law.update(est, Target(pos_ned=hold, yaw=yaw,
+                                         mode="fly" if scenario.mode == "fly" else "attitude"))
         u = cmd.as_array()
         sim.step(u, sub)
         e = quat_to_euler(sim.x[6:10])
@@ -130,6 +131,8 @@ def fly(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
         if progress is not None and k % CONTROL_HZ == 0:
             progress(t)
     rec = FlightRecord(data=data, controller=law.name, scenario=scenario.name, summary={})
+    if flight is not None and flight.hold is not None:
+        hold = flight.hold
     rec.summary = summarize(rec, scenario, hold, diverged)
     return rec
 
@@ -138,25 +141,67 @@ def summarize(rec: FlightRecord, scenario: Scenario, hold: np.ndarray, diverged:
     """Figures of a flight: the attitude summary and position hold."""
     gust = scenario.gust_time if scenario.gust_time is not None else scenario.duration / 2
     d = rec.data
+    if scenario.land_at is not None:  # the hover is scored; the landing is not a gust response
+        d = d[d[:, 0] < scenario.land_at]
+    # settled against the setpoint the attitude loop is given (the outer loops lean the vehicle
+    # into the wind; that lean is not an error of the attitude controller) and, named apart,
+    # against the attitude's final value
     s = attitude_summary(d[:, 0], d[:, 1], d[:, 2], d[:, 3], gust_time=gust,
-                         actuators=d[:, 16:20])
-    pos_err = np.linalg.norm(d[:, 7:10] - hold[None, :], axis=1)
-    after = d[:, 0] >= gust
-    # what the attitude loop answers for: attitude minus its setpoint (the outer loops lean the
-    # vehicle into the wind; that lean is not an error of the attitude controller)
-    track = np.abs(d[:, 1:4] - d[:, 4:7])
-    track[:, 2] = np.abs((d[:, 3] - d[:, 6] + 180.0) % 360.0 - 180.0)
-    for j, ax in enumerate(("roll", "pitch", "yaw")):
-        s[f"peak_{ax}_tracking_error_deg"] = float(np.max(track[after, j])) if after.any() \
-            else None
+                         actuators=d[:, 16:20], setpoint_deg=d[:, 4:7])
+    s.update(position_summary(d[:, 0], d[:, 7:10], hold, gust_time=gust))
     s.update({
         "controller": rec.controller,
         "scenario": scenario.name,
         "diverged": bool(diverged),
-        "max_position_error_m": float(np.max(pos_err[after])) if after.any() else None,
         "max_abs_attitude_deg": float(np.max(np.abs(d[:, 1:3]))) if len(d) else None,
     })
     return s
+
+
+TAKEOFF_AT_S = 1.0  # s after the start: the take-off command of a flight from the ground
+
+
+class _GroundFlight:
+    """A flight from the ground as hil-fc flies it: the state machine and the law's adapter."""
+
+    def __init__(self, law: FlightControlLaw, scenario: Scenario, yaw: float) -> None:
+        from hil.autopilot.params import default_registry
+        from hil.autopilot.state_machine import FlightState, FlightStateMachine
+
+        self.adapter = TupleLawAdapter(law)
+        self.sm = FlightStateMachine(default_registry(), on_transition=self._on_transition)
+        self._taking_off = FlightState.TAKING_OFF
+        self.scenario = scenario
+        self.yaw = yaw
+        self._commanded: set[str] = set()
+        self.hold: np.ndarray | None = None
+
+    def _on_transition(self, tr) -> None:
+        if tr.new is self._taking_off and tr.old is not self._taking_off:
+            self.adapter.reset()  # as hil-fc does at each take-off
+
+    def step(self, t: float, est: Estimate) -> Command:
+        from hil.autopilot.state_machine import Status
+
+        sm, sc, done = self.sm, self.scenario, self._commanded
+        status = Status(t, est.pos_ned, est.vel_ned, quat_to_euler(est.quat)[2], True, None)
+        if "arm" not in done:
+            done.add("arm")
+            sm.arm(status)
+        if "takeoff" not in done and t >= TAKEOFF_AT_S:
+            done.add("takeoff")
+            sm.takeoff(status, altitude_m=sc.altitude)
+            self.hold = sm.point  # MIS_TAKEOFF point: the altitude above home (the c.g. at rest)
+        if "land" not in done and sc.land_at is not None and t >= sc.land_at:
+            done.add("land")
+            sm.land(status)
+        target = sm.target()
+        cmd = Command(0.0, 0.0, 0.0, 0.0)
+        if target is not None:
+            self.adapter.update(t, est, target)
+            cmd = self.adapter.law.last_command()
+        sm.update(status)  # after the answer, as hil-fc makes its automatic transitions
+        return cmd
 
 
 def _make_estimation(scenario: Scenario, params: SaucerParams):
