@@ -64,19 +64,24 @@ def test_a_far_end_that_stops_reading_is_a_lost_link_and_sigterm_still_stops_the
                     time.sleep(0.004)
                 assert sensors >= 250, log.read_text()
                 # stop reading; go on commanding at 100 Hz until the plant fails safe
-                end = time.monotonic() + 30
+                stopped = time.monotonic()
+                end = stopped + 30
                 while time.monotonic() < end and not _logged(log, "failsafe engaged"):
                     try:
                         os.write(fd, _command(enc, int(time.monotonic() * 1e6)))
                     except BlockingIOError:
                         pass
                     time.sleep(0.01)
+                print(f"far end stopped reading: plant failsafe seen after "
+                      f"{time.monotonic() - stopped:.2f} s")
                 text = log.read_text()
                 assert "the far end stopped reading" in text, text
                 assert "failsafe engaged" in text, text
                 assert plant.poll() is None  # still running its loop
                 plant.send_signal(signal.SIGTERM)
+                t_term = time.monotonic()
                 assert plant.wait(10) == 0, log.read_text()
+                print(f"SIGTERM: the plant exited after {time.monotonic() - t_term:.2f} s")
             finally:
                 os.close(fd)
     st = json.loads(stats.read_text())
