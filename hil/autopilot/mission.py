@@ -30,7 +30,7 @@ Items and the MISSION_ACK result of a refusal (``Refusal``):
 item                  parameters (MAVLink units), refused with
 ====================  ===========================================================================
 16 NAV_WAYPOINT       param1 hold time s (0..3600, else INVALID_PARAM1), param2 acceptance radius
-                      m (0/NaN: ``DEFAULT_ACCEPTANCE_M``; 0..100, else INVALID_PARAM2), param4 yaw
+                      m (0/NaN: NAV_ACC_RAD; 0..100, else INVALID_PARAM2), param4 yaw
                       deg (NaN: keep)
 19 NAV_LOITER_TIME    param1 time s (INVALID_PARAM1)
 93 NAV_DELAY          param1 s: hold where the vehicle is (MAVSDK's loiter time); time of day
@@ -57,7 +57,7 @@ point of the control law moves along each leg at the commanded speed (default
 ``FLOWN_SPEED_MAX_M_S`` (3 m/s, the horizontal speed the control law follows; offline, the law
 loses the vehicle when its position error grows quickly at 2 m/s or more) are accepted up to 40
 km/h but flown at 3 m/s, with a STATUSTEXT saying so. An item is reached
-within its acceptance radius (horizontally) and ``VERTICAL_ACCEPTANCE_M``, then held for its
+within its acceptance radius (horizontally) and NAV_MC_ALT_RAD, then held for its
 hold time, then MISSION_ITEM_REACHED. From the ground the mission takes off first (to the first
 item's altitude, at least MIS_TAKEOFF_ALT, or as its NAV_TAKEOFF says). It lands at NAV_LAND /
 NAV_RTL or after the last item; the state machine then disarms by itself. An item with
@@ -105,8 +105,8 @@ M = mavlink2
 MAX_SPEED_M_S = 40.0 / 3.6  # the paper's helicopter mode: up to 40 km/h
 DEFAULT_SPEED_M_S = 2.5  # cruise speed until a DO_CHANGE_SPEED
 FLOWN_SPEED_MAX_M_S = DEFAULT_MAX_SPEED  # what the control law follows (3 m/s): faster is capped
-DEFAULT_ACCEPTANCE_M = 1.5  # acceptance radius when an item gives none
-VERTICAL_ACCEPTANCE_M = 0.8  # PX4's NAV_MC_ALT_RAD
+DEFAULT_ACCEPTANCE_M = 1.5  # NAV_ACC_RAD's default: the acceptance radius when an item gives none
+VERTICAL_ACCEPTANCE_M = 0.8  # NAV_MC_ALT_RAD's default (PX4's)
 MIN_ALT_M, MAX_ALT_M = 0.5, 120.0  # item altitude above home
 MAX_DISTANCE_M = 1000.0  # item farther than this from home: refused
 MAX_HOLD_S = 3600.0
@@ -377,6 +377,13 @@ class MissionExecutor:
         self._land_seq: int | None = None
         self._t: float | None = None
 
+    def _param(self, name: str, default: float) -> float:
+        """PX4's parameter ``name`` from the state machine's registry (``default`` without)."""
+        try:
+            return float(self.sm.params.get(name))
+        except KeyError:
+            return default
+
     # ------------------------------------------------------------------ from the protocol
 
     def load(self, items: list[WireItem]) -> None:
@@ -534,7 +541,7 @@ class MissionExecutor:
             break
         start = sm.point
         yaw = sm.yaw_setpoint
-        radius, hold = DEFAULT_ACCEPTANCE_M, 0.0
+        radius, hold = self._param("NAV_ACC_RAD", DEFAULT_ACCEPTANCE_M), 0.0
         land_after = False
         cmd = item.command
         if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -581,7 +588,8 @@ class MissionExecutor:
                 point = leg.start + u * leg.progress
             self.sm.set_mission_point(point, leg.yaw, self.speed)
             err = leg.end - pos
-            if math.hypot(err[0], err[1]) <= leg.radius and abs(err[2]) <= VERTICAL_ACCEPTANCE_M:
+            vertical = self._param("NAV_MC_ALT_RAD", VERTICAL_ACCEPTANCE_M)
+            if math.hypot(err[0], err[1]) <= leg.radius and abs(err[2]) <= vertical:
                 log.info("mission item %d reached at %.2f m (radius %.2f m)", leg.seq,
                          math.hypot(err[0], err[1]), leg.radius)  # fmt: skip
                 if leg.land_after:

@@ -120,22 +120,36 @@ class ParamRegistry:
 
 
 def default_registry() -> ParamRegistry:
-    """The flight controller's own parameters (PX4 names where PX4 has the same meaning)."""
+    """The flight controller's own parameters: PX4's names, with PX4's meanings, types (all
+    REAL32 here) and ranges, narrower where the saucer needs it (tests/test_px4_commands.py
+    holds them against PX4's definitions). Deviations: COM_DL_LOSS_T is INT32 in PX4 (5-300 s)
+    and REAL32 from 1 s here (the tests cut links for a second); COM_DLL_HOLD_T is the
+    saucer's (PX4 chooses the action with NAV_DLL_ACT); NAV_ACC_RAD defaults to 1.5 m (PX4:
+    10 m), the saucer's missions being small."""
     reg = ParamRegistry()
     reg.register_all(
         [
-            Tunable("MIS_TAKEOFF_ALT", 2.5, 0.5, 50.0, "take-off altitude above home (m)"),
+            Tunable("MIS_TAKEOFF_ALT", 2.5, 0.5, 50.0,
+                    "take-off altitude above the vehicle, and the minimum of a take-off (m)"),
             Tunable("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "ground link silence before failsafe (s)"),
             Tunable(
                 "COM_DLL_HOLD_T", 5.0, 0.0, 300.0,
                 "saucer: hold time after link loss before landing (s)",
             ),
-            Tunable("COM_DISARM_LAND", 2.0, 0.0, 20.0, "auto-disarm delay after touchdown (s)"),
-            Tunable("COM_DISARM_PRFLT", 10.0, 0.0, 300.0, "auto-disarm if no take-off (s), 0 off"),
-            Tunable("MPC_TKO_SPEED", 1.5, 0.2, 5.0, "take-off climb rate (m/s)"),
-            Tunable("MPC_LAND_SPEED", 0.7, 0.2, 3.0, "landing descent rate (m/s)"),
-            Tunable("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "maximum climb rate in hold (m/s)"),
-            Tunable("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "maximum descent rate in hold (m/s)"),
+            Tunable("COM_DISARM_LAND", 2.0, -1.0, 20.0,
+                    "auto-disarm delay after touchdown (s), negative: never"),
+            Tunable("COM_DISARM_PRFLT", 10.0, -1.0, 300.0,
+                    "auto-disarm if no take-off (s), zero or negative: never"),
+            Tunable("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "take-off climb rate (m/s)"),
+            Tunable("MPC_LAND_SPEED", 0.7, 0.6, 3.0, "landing descent rate (m/s)"),
+            Tunable("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "climb rate in autonomous modes (m/s)"),
+            Tunable("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "descent rate in autonomous modes (m/s)"),
+            Tunable("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "absolute maximum climb rate (m/s)"),
+            Tunable("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "absolute maximum descent rate (m/s)"),
+            Tunable("NAV_ACC_RAD", 1.5, 0.05, 200.0,
+                    "acceptance radius of a mission item that gives none (m)"),
+            Tunable("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0,
+                    "vertical acceptance radius of mission items (m)"),
         ]
     )  # fmt: skip
     return reg

@@ -148,7 +148,8 @@ class FlightStateMachine:
     """The flight state machine; commands return an :class:`Outcome`, :meth:`update` advances.
 
     ``params`` gives MIS_TAKEOFF_ALT, COM_DL_LOSS_T, COM_DLL_HOLD_T, COM_DISARM_LAND,
-    COM_DISARM_PRFLT, MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN.
+    COM_DISARM_PRFLT, MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_Z_V_AUTO_UP, MPC_Z_V_AUTO_DN (the
+    rates of the autonomous modes, each within MPC_Z_VEL_MAX_UP / MPC_Z_VEL_MAX_DN).
     """
 
     params: Params
@@ -200,17 +201,20 @@ class FlightStateMachine:
         p = self.params
         state = self.state
         speed = DEFAULT_MAX_SPEED
-        if state is _TAKING_OFF:
-            up, down = p.get("MPC_TKO_SPEED"), p.get("MPC_Z_VEL_MAX_DN")
-        elif state is _HOVER:
-            up, down = p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_Z_VEL_MAX_DN")
-        elif state is _LANDING:
-            up, down = p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_LAND_SPEED")
-        elif state is _MISSION:
-            up, down = p.get("MPC_Z_VEL_MAX_UP"), p.get("MPC_Z_VEL_MAX_DN")
-            speed = max(DEFAULT_MAX_SPEED, self._mission_speed)
-        else:
+        if state not in _IN_AIR:
             return None
+        # PX4's autonomous rates, within its absolute maxima (each of these is one of the
+        # registry's float objects, so the cache below can compare them by identity)
+        up, up_max = p.get("MPC_Z_V_AUTO_UP"), p.get("MPC_Z_VEL_MAX_UP")
+        down, down_max = p.get("MPC_Z_V_AUTO_DN"), p.get("MPC_Z_VEL_MAX_DN")
+        if state is _TAKING_OFF:
+            up = p.get("MPC_TKO_SPEED")
+        elif state is _LANDING:
+            down = p.get("MPC_LAND_SPEED")
+        elif state is _MISSION:
+            speed = max(DEFAULT_MAX_SPEED, self._mission_speed)
+        up = up if up <= up_max else up_max
+        down = down if down <= down_max else down_max
         point, yaw = self._point, self._yaw
         # cache: the inputs of the last Target, compared by identity (each is a new object when
         # it changes; the hold point is never modified in place)
@@ -359,7 +363,8 @@ class FlightStateMachine:
                 self._go(_DISARMED, t, "no take-off: auto-disarm")
             return
         if self.state is _LANDED:
-            if t - self._since >= p.get("COM_DISARM_LAND"):
+            limit = p.get("COM_DISARM_LAND")  # negative: never (PX4)
+            if limit >= 0 and t - self._since >= limit:
                 self._go(_DISARMED, t, "landed: auto-disarm")
             return
         if self.state not in _IN_AIR:
