@@ -10,31 +10,129 @@ from pathlib import Path
 import numpy as np
 
 DEFAULT_GAINS = "saucer_gains.json"
+EXIT_USAGE = 2
+EXIT_SYNTHESIS = 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad argument in one line (no usage block) and exits 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+def _finite(lo: float, hi: float = math.inf, *, open_lo: bool = False):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value) or value < lo or (open_lo and value == lo) or value > hi:
+            left = "(" if open_lo else "["
+            raise argparse.ArgumentTypeError(
+                f"{text!r} must be finite and in {left}{lo:g}, {hi:g}]")
+        return value
+
+    return parse
+
+
+def _integer(lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{text!r} must be between {lo} and {hi}")
+        return value
+
+    return parse
+
+
+def _form_lines(doc: dict) -> list[str]:
+    comp = doc.get("comparison")
+    if not comp:
+        return []
+    lines = ["", "Lyapunov form            H-inf optimum   gamma_inf   H2 bound  true H-inf  "
+                 "true H2    ||K||   status / time"]
+    for form, c in comp.items():
+        shipped = " (shipped)" if form == doc["lyapunov"] else ""
+        t = c.get("synthesis_time_s")
+        lines.append(
+            f"{form + shipped:<24} {c['hinf_optimum_lmi']:13.4f} {c['gamma_inf']:11.4f} "
+            f"{c['gamma2_bound']:10.4f} {c['true_hinf_worst_vertex']:11.4f} "
+            f"{c['true_h2_worst_vertex']:9.4f} {c['gain_norm']:8.2f}   {c['status']}, "
+            + (f"{t:.2f} s" if t is not None else "-"))
+    return lines
 
 
 def report_text(doc: dict) -> str:
     """A readable report of a gains document."""
     k = np.asarray(doc["K"])
+    sv = doc["solver"]
+    g = doc.get("guarantee", {})
+    times = sv.get("stage_times_s", {})
+    cond = doc.get("conditioning", {})
+    nan = float("nan")
     lines = [
         "Saucer attitude design: robust mixed H2/H-infinity state feedback (paper eq. 28-31)",
         f"parameter file : {doc['params_file']}",
         f"vertices       : {doc['n_vertices']} (inertia, mass, vane effectiveness box)",
-        f"solver         : {doc['solver']['name']} ({doc['solver']['status']}), mixed solve "
-        f"{doc['solver']['solve_time_s']:.2f} s, whole design "
-        f"{doc['solver']['total_design_time_s']:.1f} s",
+        f"Lyapunov form  : {doc.get('lyapunov', 'common')}",
+        f"solver         : {sv['name']}: H-inf optimum {sv.get('hinf_optimum_status', '?')} in "
+        f"{sv.get('hinf_optimum_solve_time_s', float('nan')):.2f} s, mixed {sv['status']} in "
+        f"{sv['solve_time_s']:.2f} s ({sv.get('iterations', '?')} iterations); whole design "
+        f"{sv['total_design_time_s']:.2f} s (models {times.get('models_s', float('nan')):.2f} s,"
+        f" box check {times.get('box_check_s', float('nan')):.2f} s)",
+        f"conditioning   : cond(X) {cond.get('cond_X_scaled', nan):.3g} scaled, "
+        f"{cond.get('cond_X_unscaled', nan):.3g} in the design units",
         "",
         f"H-infinity level gamma_inf   : {doc['bounds']['gamma_inf']:.4f} "
         f"(LMI optimum of the box {doc['bounds']['hinf_optimum_lmi']:.4f}; Riccati optimum "
         f"of the nominal plant without pole region or gain bound "
         f"{doc['bounds']['hinf_optimum_riccati_nominal']:.4f})",
         f"H2 bound gamma2              : {doc['bounds']['gamma2']:.4f}",
-        f"true H-infinity norm (worst) : {doc['true_norms']['hinf']:.4f}",
-        f"true H2 norm (worst)         : {doc['true_norms']['h2']:.4f}",
+        f"true H-infinity norm (worst) : {doc['true_norms']['hinf']:.4f} at the vertices",
+        f"true H2 norm (worst)         : {doc['true_norms']['h2']:.4f} at the vertices",
+    ]
+    if "true_hinf_worst_grid" in g:
+        lines += [
+            f"true worst on the box        : H-inf {g['true_hinf_worst_grid']:.4f} on the "
+            f"{g['grid_per_axis']}^3 grid, {g['true_hinf_worst_random']:.4f} at "
+            f"{g['n_random']} random interior points; H2 {g['true_h2_worst_grid']:.4f} grid, "
+            f"{g['true_h2_worst_random']:.4f} random (LMI bounds {g['lmi_gamma_inf']:.4f}, "
+            f"{g['lmi_gamma2']:.4f}: {'hold' if g['bounds_hold_on_the_box'] else 'VIOLATED'})",
+            f"step gust, worst on the box  : {g['worst_att_deg_per_mps_step_gust']:.3f} deg "
+            f"attitude and {g['worst_vane_deg_per_mps_step_gust']:.3f} deg vane per m/s "
+            "(linear loop, attitude hold only)",
+        ]
+    lines += [
         f"||K||                        : {doc['gain_norm']:.2f}",
         f"worst closed-loop real pole, design model  : "
         f"{max(doc['vertex_max_real_pole']):.3f} 1/s",
         f"worst closed-loop real pole, full model    : "
-        f"{max(doc['full_loop_vertex_max_real_pole']):.3f} 1/s (servos, rotor lag included)",
+        f"{max(doc['full_loop_vertex_max_real_pole']):.3f} 1/s at the vertices"
+        + (f", {g['full_loop_worst_max_real_pole']:.3f} 1/s on the box"
+           if "full_loop_worst_max_real_pole" in g else "")
+        + " (u, v, w, servos, rotor included)",
+    ]
+    lines += _form_lines(doc)
+    if doc.get("vertex_step_gust"):
+        from itertools import product
+
+        wt = doc["weights"]
+        corners = list(product(wt["inertia_range"], wt["mass_range"], wt["vane_range"]))
+        if len(corners) != len(doc["vertex_step_gust"]):
+            corners = [(1.0, 1.0, 1.0)] * len(doc["vertex_step_gust"])
+        lines += ["", "vertex (inertia, mass, vane factors): true H-inf, true H2; step gust "
+                      "peak attitude / vane deflection (deg per m/s)"]
+        for c, hn, h2n, ph in zip(corners, doc["true_norms"]["vertex_hinf"],
+                                  doc["true_norms"]["vertex_h2"], doc["vertex_step_gust"],
+                                  strict=True):
+            lines.append(f"  ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}): {hn:.4f}, {h2n:.4f}; "
+                         f"{ph['att_deg_per_mps']:.3f} / {ph['vane_deg_per_mps']:.3f}")
+    lines += [
         "",
         "K (u = K x, vane commands per state unit):",
         "            " + " ".join(f"{n:>10}" for n in doc["state_names"]),
@@ -56,8 +154,10 @@ def report_text(doc: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
+def _parser() -> argparse.ArgumentParser:
+    from controller.design import DEFAULT_LYAPUNOV
+
+    ap = _Parser(
         prog="hil-design",
         description="Design the saucer's robust H2/H-infinity attitude controller by LMIs and "
                     "write the gains file (JSON) and a readable report.")
@@ -66,39 +166,74 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", help="report file (default: next to the gains file, .txt)")
     ap.add_argument("--nominal", action="store_true",
                     help="design on the nominal plant only (no uncertainty box)")
-    ap.add_argument("--gamma-factor", type=float, help="gamma_inf / H-infinity optimum")
-    ap.add_argument("--solver", default="CLARABEL", help="cvxpy solver (default CLARABEL)")
+    ap.add_argument("--gamma-factor", type=_finite(1.0, 100.0, open_lo=True),
+                    help="gamma_inf / H-infinity optimum, > 1 (default 1.2)")
+    ap.add_argument("--lyapunov", choices=("common", "vertex"), default=DEFAULT_LYAPUNOV,
+                    help="one Lyapunov matrix for all vertices and objectives (the paper's) or "
+                         f"vertex- and channel-dependent ones (default {DEFAULT_LYAPUNOV})")
+    ap.add_argument("--compare", action="store_true",
+                    help="also design with the other Lyapunov form and print both")
+    ap.add_argument("--grid", type=_integer(2, 9), default=3,
+                    help="box check: values per axis of the grid (default 3)")
+    ap.add_argument("--random", type=_integer(0, 1000), default=8,
+                    help="box check: random interior points (default 8)")
+    ap.add_argument("--seed", type=_integer(0, 2**31 - 1), default=1,
+                    help="seed of the random interior points (default 1)")
+    ap.add_argument("--solver", default="CLARABEL", choices=("CLARABEL", "clarabel"),
+                    help="conic solver (Clarabel, the only one the LMIs are assembled for)")
     ap.add_argument("--catalogue", metavar="PATH",
                     help="run catalogue (default $SAUCER_CATALOGUE or runs/catalogue.sqlite; "
                          "'off': none)")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def _fail(message: str, code: int = EXIT_USAGE) -> int:
+    print(f"hil-design: {message}", file=sys.stderr)
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = _parser().parse_args(argv)
 
     from controller.design import DesignWeights, design_attitude, gains_document, write_json_atomic
     from controller.exceptions import SynthesisError
     from plant.params import ParameterError, load_params
 
+    out = Path(a.out)
+    if out.is_dir():
+        return _fail(f"--out {a.out}: is a directory; give a file name")
+    rep = Path(a.report) if a.report else out.with_suffix(".txt")
+    if rep.is_dir():
+        return _fail(f"--report {rep}: is a directory; give a file name")
     try:
         params = load_params(a.params)
-    except (ParameterError, FileNotFoundError) as exc:
-        print(f"hil-design: {exc}", file=sys.stderr)
-        return 2
+    except FileNotFoundError:
+        return _fail(f"--params {a.params}: no such file")
+    except (ParameterError, OSError, UnicodeDecodeError) as exc:
+        return _fail(f"--params {a.params}: {exc}".replace("\n", " "))
     w = DesignWeights() if a.gamma_factor is None else DesignWeights(gamma_factor=a.gamma_factor)
     try:
-        d = design_attitude(params, w, robust=not a.nominal, solver=a.solver)
+        d = design_attitude(params, w, robust=not a.nominal, solver=a.solver.upper(),
+                            lyapunov=a.lyapunov, compare=a.compare, grid_per_axis=a.grid,
+                            n_random=a.random, seed=a.seed)
     except SynthesisError as exc:
-        print(f"hil-design: synthesis failed: {exc}", file=sys.stderr)
-        return 3
+        return _fail(f"synthesis failed: {exc}", EXIT_SYNTHESIS)
+    except ParameterError as exc:
+        return _fail(f"--params {a.params}: {exc}")
     doc = gains_document(d, params)
-    write_json_atomic(a.out, doc)
     text = report_text(doc)
-    rep = Path(a.report) if a.report else Path(a.out).with_suffix(".txt")
-    rep.write_text(text + "\n")
+    try:
+        write_json_atomic(out, doc)
+        rep.parent.mkdir(parents=True, exist_ok=True)
+        rep.write_text(text + "\n")
+    except OSError as exc:
+        return _fail(f"cannot write the output: {exc}")
     print(text)
-    print(f"\nwrote {a.out} and {rep}")
+    print(f"\nwrote {out} and {rep}")
     from ground_station.catalogue import design_figures, try_record_run
 
-    try_record_run("hil-design", Path(a.out).absolute().parent, params_file=params.source_file,
-                   gains_file=a.out, controller="h2hinf", figures=design_figures(doc),
+    try_record_run("hil-design", out.absolute().parent, params_file=params.source_file,
+                   gains_file=str(out), controller="h2hinf", figures=design_figures(doc),
                    catalogue=a.catalogue)
     return 0
 

@@ -18,6 +18,11 @@ Channels (see docs/control.md):
   response.
 * H2: moment disturbances w_h2 (N m, scaled) -> z_h2 = [Q^1/2 x; R^1/2 u]: the average response
   and the control effort, as an LQR.
+
+The guarantee is checked beyond the LMIs (`box_check`): the true norms of the design model on a
+grid of the box (3 values per axis) and at seeded random interior points, the stability of the
+full linearization (translation u, v, w, attitude, rotor, servos, integrators) at each of those
+points, and the step-gust response of that loop in physical units.
 """
 
 from __future__ import annotations
@@ -45,10 +50,16 @@ from plant.params import SaucerParams
 from plant.trim import trim
 
 GAINS_FORMAT = "saucer-hil-gains/1"
+MAX_GAIN = 1e4  # |K| entries beyond this are refused: a corrupt or hand-edited file
 _ATT = [6, 7, 8, 9, 10, 11]  # phi theta psi p q r in the Euler-coordinate model
 _VANES = [13, 14, 15]  # vane positions
 _PQR = [9, 10, 11]
 INPUT_NAMES = ("roll_vane", "pitch_vane", "yaw_vane")
+#: States of the full linearization kept in the loop checks: u v w, attitude, rates, rotor,
+#: servos (the positions are pure integrators of the velocity, the outer loops' business).
+_FULL_KEEP = list(range(3, 16))
+#: The Lyapunov form of the shipped design (controller.synthesis: "common" or "vertex").
+DEFAULT_LYAPUNOV = "common"
 
 
 @dataclass(frozen=True)
@@ -138,6 +149,31 @@ def generalized_plant(m: DesignModel, w: DesignWeights) -> dict[str, np.ndarray]
 
 
 @dataclass
+class BoxCheck:
+    """The design checked on the box beyond the LMIs (see `box_check`)."""
+
+    grid_per_axis: int
+    n_random: int
+    points: list[dict]  # one per point: factors, kind, hinf, h2, full_max_real, physical
+    worst_grid_hinf: float
+    worst_grid_h2: float
+    worst_random_hinf: float
+    worst_random_h2: float
+    worst_full_max_real: float
+    worst_att_deg_per_mps: float
+    worst_vane_deg_per_mps: float
+    time_s: float
+
+    @property
+    def worst_hinf(self) -> float:
+        return max(self.worst_grid_hinf, self.worst_random_hinf)
+
+    @property
+    def worst_h2(self) -> float:
+        return max(self.worst_grid_h2, self.worst_random_h2)
+
+
+@dataclass
 class AttitudeDesign:
     """Result of :func:`design_attitude`."""
 
@@ -151,11 +187,39 @@ class AttitudeDesign:
     gamma_inf: float
     full_loop_max_real: list[float]
     total_time: float
+    lyapunov: str = DEFAULT_LYAPUNOV
+    box: BoxCheck | None = None
+    vertex_physical: list[dict] = field(default_factory=list)
+    times: dict = field(default_factory=dict)
+    other: AttitudeDesign | None = None  # the other Lyapunov form, when compared
 
 
 def design_attitude(params: SaucerParams, weights: DesignWeights | None = None,
-                    robust: bool = True, solver: str = "CLARABEL") -> AttitudeDesign:
-    """Run the whole attitude design: box vertices, H-infinity optimum, mixed design.
+                    robust: bool = True, solver: str = "CLARABEL",
+                    lyapunov: str = DEFAULT_LYAPUNOV, check_box: bool = True,
+                    compare: bool = False, grid_per_axis: int = 3, n_random: int = 8,
+                    seed: int = 1) -> AttitudeDesign:
+    """Run the whole attitude design: box vertices, H-infinity optimum, mixed design, checks.
+
+    Parameters
+    ----------
+    params : SaucerParams
+        The vehicle.
+    weights : DesignWeights, optional
+        Weights, box and constraints (defaults: the paper design's).
+    robust : bool
+        Design on the 8 vertices of the box (default) or on the nominal plant only.
+    solver : str
+        ``"CLARABEL"``.
+    lyapunov : {"common", "vertex"}
+        Lyapunov form of both solves (controller.synthesis); default `DEFAULT_LYAPUNOV`.
+    check_box : bool
+        Check the result on the box beyond the LMIs (`box_check`; about 35 linearizations).
+    compare : bool
+        Also run the other Lyapunov form (stored in ``other``, not checked on the box).
+    grid_per_axis, n_random, seed
+        The box check's grid (values per axis, >= 2), number of random interior points and
+        their seed.
 
     Raises
     ------
@@ -170,41 +234,150 @@ def design_attitude(params: SaucerParams, weights: DesignWeights | None = None,
     nominal = design_model(params, w.altitude_m)
     verts = [design_model(p, w.altitude_m) for p in vertex_params(params, w)] if robust \
         else [nominal]
+    t_models = time.perf_counter()
     gps = [generalized_plant(v, w) for v in verts]
     stack = {k: [g[k] for g in gps] for k in gps[0]}
     region = {"alpha": w.alpha, "cone_deg": w.cone_deg, "gain_bound": w.gain_bound}
     hinf = hinf_state_feedback(stack["A"], stack["Bw_inf"], stack["B2"], stack["Cz_inf"], None,
-                               stack["Dzu_inf"], None, solver=solver, **region)
-    gamma = w.gamma_factor * hinf.gamma_inf_bound
+                               stack["Dzu_inf"], None, solver=solver, lyapunov=lyapunov,
+                               **region)
+    # The level comes from the common-form optimum in both forms (the vertex form's first step
+    # is that solve): both design to the same level, and the vertex form's re-centring starts
+    # from a feasible common-form point.
+    common_optimum = hinf.gamma_inf_bound if hinf.common_bound is None else hinf.common_bound
+    gamma = w.gamma_factor * common_optimum
     mixed = mixed_h2_hinf(stack["A"], stack["B2"], Bw_inf=stack["Bw_inf"],
                           Cz_inf=stack["Cz_inf"], Dzu_inf=stack["Dzu_inf"],
                           Bw_h2=stack["Bw_h2"], Cz_h2=stack["Cz_h2"], Dzu_h2=stack["Dzu_h2"],
-                          gamma_inf=gamma, solver=solver, **region)
+                          gamma_inf=gamma, solver=solver, lyapunov=lyapunov, **region)
+    t_synth = time.perf_counter()
     g0 = generalized_plant(nominal, w)
     ric = hinf_optimal_level(g0["A"], g0["Bw_inf"], g0["B2"], g0["Cz_inf"], g0["Dzu_inf"])
     full = [full_loop_max_real(v, mixed.K, params) for v in verts]
-    return AttitudeDesign(mixed.K, mixed, hinf, ric, nominal, verts, w, gamma, full,
-                          time.perf_counter() - t0)
+    phys = [step_gust_response(v, mixed.K, params) for v in verts]
+    box = box_check(params, w, mixed.K, grid_per_axis, n_random, seed) if (
+        check_box and robust) else None
+    t_end = time.perf_counter()
+    d = AttitudeDesign(mixed.K, mixed, hinf, ric, nominal, verts, w, gamma, full,
+                       t_end - t0, lyapunov, box, phys,
+                       {"models_s": t_models - t0, "hinf_optimum_s": hinf.solve_time,
+                        "mixed_s": mixed.solve_time, "synthesis_s": t_synth - t_models,
+                        "box_check_s": box.time_s if box is not None else 0.0})
+    if compare:
+        other = "vertex" if lyapunov == "common" else "common"
+        d.other = design_attitude(params, w, robust, solver, other, check_box=False)
+    return d
 
 
-def full_loop_max_real(m: DesignModel, K: np.ndarray, params: SaucerParams) -> float:
-    """Largest real part of the attitude loop closed on the full linear model: the 16 Euler
-    states with servo dynamics and rotor lag plus the three integrators, u = K x."""
+def _full_loop(m: DesignModel, K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, E, vane rows) of the attitude loop closed on the full linear model, u = K x: the
+    16 Euler states plus the three integrators, reduced to `_FULL_KEEP` and the integrators;
+    E is the wind input (m/s NED), the vane rows give the vane positions (rad)."""
     a = m.A_full
     b = m.B_full
     n = a.shape[0]
     acl = np.zeros((n + 3, n + 3))
     acl[:n, :n] = a
     acl[n:, 6:9] = np.eye(3)
-    # u_vanes = K [phi theta psi p q r xi]
     sel = np.zeros((9, n + 3))
     sel[0:6, _ATT] = np.eye(6)
     sel[6:9, n:n + 3] = np.eye(3)
     acl[:n, :] += b[:, 1:4] @ K @ sel
-    # keep the translational states out: they are the outer loops' business, and u, v, w
-    # are marginally stable without them; study the attitude, rate, rotor and servo block
-    keep = [6, 7, 8, 9, 10, 11, 12, 13, 14, 15, n, n + 1, n + 2]
-    return float(np.max(np.linalg.eigvals(acl[np.ix_(keep, keep)]).real))
+    keep = _FULL_KEEP + [n, n + 1, n + 2]
+    e = np.zeros((n + 3, 3))
+    e[:n] = m.E_full
+    vanes = np.zeros((3, len(keep)))
+    for i, j in enumerate(_VANES):
+        vanes[i, keep.index(j)] = 1.0
+    return acl[np.ix_(keep, keep)], e[keep], vanes
+
+
+def full_loop_max_real(m: DesignModel, K: np.ndarray, params: SaucerParams | None = None
+                       ) -> float:
+    """Largest real part (1/s) of the attitude loop closed on the full linear model: the
+    translational velocities u, v, w, the attitude and rates, the rotor lag and the servo
+    dynamics, plus the three integrators, u = K x (the positions, pure integrators of the
+    velocity, are the outer loops' business)."""
+    return float(np.max(np.linalg.eigvals(_full_loop(m, K)[0]).real))
+
+
+def step_gust_response(m: DesignModel, K: np.ndarray, params: SaucerParams,
+                       duration_s: float = 10.0, dt: float = 0.01) -> dict:
+    """Peak attitude deviation and vane deflection per m/s of a step gust, from the linear
+    attitude loop closed on the full model (`full_loop_max_real`; the vehicle drifts with the
+    gust, as in ``hil-sim --scenario paper-attitude``).
+
+    Returns
+    -------
+    dict
+        ``att_deg_per_mps`` (largest |roll|, |pitch| or |yaw| over the run, deg per m/s),
+        ``vane_deg_per_mps`` (largest vane deflection, deg per m/s), each the worst over a
+        north, an east and a down gust; ``axis`` of that worst gust.
+    """
+    a, e, vanes = _full_loop(m, K)
+    lam, vec = np.linalg.eig(a)
+    if np.max(lam.real) >= 0.0:
+        return {"att_deg_per_mps": math.inf, "vane_deg_per_mps": math.inf, "axis": None}
+    # x(t) = V diag((exp(lam t) - 1) / lam) V^-1 E, the response to a unit step of each axis
+    t = np.arange(1, int(round(duration_s / dt)) + 1) * dt
+    modal = np.linalg.solve(vec, e.astype(complex))
+    gain = np.expm1(np.outer(t, lam)) / lam  # (time, mode)
+    x = np.einsum("im,tm,mk->tik", vec, gain, modal).real  # (time, state, gust axis)
+    att = [_FULL_KEEP.index(6), _FULL_KEEP.index(7), _FULL_KEEP.index(8)]
+    peak_att = np.max(np.abs(x[:, att, :]), axis=(0, 1))
+    peak_vane = np.max(np.abs(np.einsum("vi,tik->tvk", vanes, x)), axis=(0, 1))
+    worst = int(np.argmax(peak_att))
+    return {"att_deg_per_mps": float(np.degrees(peak_att.max())),
+            "vane_deg_per_mps": float(np.degrees(peak_vane.max())),
+            "axis": ("north", "east", "down")[worst]}
+
+
+def box_check(params: SaucerParams, w: DesignWeights, K: np.ndarray, grid_per_axis: int = 3,
+              n_random: int = 8, seed: int = 1) -> BoxCheck:
+    """The design on the box beyond the LMIs: at every point of a grid (`grid_per_axis` values
+    of inertia, mass and vane effectiveness factors, the corners included) and at `n_random`
+    seeded uniform interior points, the plant is re-trimmed and re-linearized, and the true
+    H-infinity and H2 norms of the design model's channels, the largest real part of the full
+    loop and the step-gust response are computed with the gain K.
+
+    Raises
+    ------
+    ValueError
+        If ``grid_per_axis < 2`` or ``n_random < 0``.
+    """
+    from controller.norms import h2_norm, hinf_norm
+
+    if int(grid_per_axis) != grid_per_axis or grid_per_axis < 2:
+        raise ValueError(f"grid_per_axis must be an integer >= 2; got {grid_per_axis!r}")
+    if int(n_random) != n_random or n_random < 0:
+        raise ValueError(f"n_random must be an integer >= 0; got {n_random!r}")
+    t0 = time.perf_counter()
+    ranges = (w.inertia_range, w.mass_range, w.vane_range)
+    axes = [np.linspace(lo, hi, int(grid_per_axis)) for lo, hi in ranges]
+    rng = np.random.default_rng(seed)
+    pts = [("grid", tuple(float(v) for v in f)) for f in product(*axes)]
+    pts += [("random", tuple(float(rng.uniform(lo, hi)) for lo, hi in ranges))
+            for _ in range(int(n_random))]
+    out = []
+    for kind, (fi, fm, fv) in pts:
+        m = design_model(params.perturbed(inertia=fi, mass=fm, vane_effectiveness=fv),
+                         w.altitude_m)
+        g = generalized_plant(m, w)
+        acl = g["A"] + g["B2"] @ K
+        out.append({"kind": kind, "inertia": fi, "mass": fm, "vane": fv,
+                    "hinf": hinf_norm(acl, g["Bw_inf"], g["Cz_inf"] + g["Dzu_inf"] @ K),
+                    "h2": h2_norm(acl, g["Bw_h2"], g["Cz_h2"] + g["Dzu_h2"] @ K),
+                    "full_max_real": full_loop_max_real(m, K),
+                    **step_gust_response(m, K, params)})
+
+    def worst(key: str, kind: str | None = None) -> float:
+        vals = [p[key] for p in out if kind is None or p["kind"] == kind]
+        return max(vals) if vals else -math.inf
+
+    return BoxCheck(int(grid_per_axis), int(n_random), out, worst("hinf", "grid"),
+                    worst("h2", "grid"), worst("hinf", "random"), worst("h2", "random"),
+                    worst("full_max_real"), worst("att_deg_per_mps"),
+                    worst("vane_deg_per_mps"), time.perf_counter() - t0)
 
 
 def pid_baseline(m: DesignModel, bandwidth: float = 8.0, zeta: float = 0.8,
@@ -237,7 +410,7 @@ def gains_document(d: AttitudeDesign, params: SaucerParams) -> dict:
     """The gains file content (JSON-ready)."""
     r = d.result
     gp = generalized_plant(d.nominal, d.weights)
-    return {
+    doc = {
         "format": GAINS_FORMAT,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "params_file": params.source_file,
@@ -264,9 +437,54 @@ def gains_document(d: AttitudeDesign, params: SaucerParams) -> dict:
         "n_vertices": r.n_vertices,
         "gain_norm": r.gain_norm,
         "solver": {"name": r.solver, "status": r.status, "solve_time_s": r.solve_time,
-                   "total_design_time_s": d.total_time},
+                   "total_design_time_s": d.total_time,
+                   "hinf_optimum_status": d.hinf_optimum.status,
+                   "hinf_optimum_solve_time_s": d.hinf_optimum.solve_time,
+                   "iterations": r.iterations, "solves": r.solves,
+                   "stage_times_s": d.times},
+        "lyapunov": d.lyapunov,
+        "conditioning": r.conditioning,
+        "guarantee": guarantee_summary(d),
+        "vertex_step_gust": d.vertex_physical,
         "pid_baseline": pid_baseline(d.nominal),
     }
+    if d.other is not None:
+        doc["comparison"] = {d.other.lyapunov: _form_summary(d.other),
+                             d.lyapunov: _form_summary(d)}
+    return doc
+
+
+def _form_summary(d: AttitudeDesign) -> dict:
+    r = d.result
+    return {"hinf_optimum_lmi": d.hinf_optimum.gamma_inf_bound, "gamma_inf": d.gamma_inf,
+            "gamma2_bound": r.gamma2_bound, "true_hinf_worst_vertex": r.hinf_norm,
+            "true_h2_worst_vertex": r.h2_norm, "gain_norm": r.gain_norm,
+            "status": r.status, "hinf_optimum_status": d.hinf_optimum.status,
+            "synthesis_time_s": d.times.get("synthesis_s")}
+
+
+def guarantee_summary(d: AttitudeDesign) -> dict:
+    """The LMI bounds beside the true worst cases: vertices, grid, random interior points."""
+    r = d.result
+    out = {"lmi_gamma_inf": d.gamma_inf, "lmi_gamma2": r.gamma2_bound,
+           "lmi_hinf_optimum_of_the_box": d.hinf_optimum.gamma_inf_bound,
+           "true_hinf_worst_vertex": r.hinf_norm, "true_h2_worst_vertex": r.h2_norm}
+    b = d.box
+    if b is not None:
+        out.update({
+            "grid_per_axis": b.grid_per_axis, "n_grid": b.grid_per_axis ** 3,
+            "n_random": b.n_random,
+            "true_hinf_worst_grid": b.worst_grid_hinf, "true_h2_worst_grid": b.worst_grid_h2,
+            "true_hinf_worst_random": b.worst_random_hinf,
+            "true_h2_worst_random": b.worst_random_h2,
+            "full_loop_worst_max_real_pole": b.worst_full_max_real,
+            "worst_att_deg_per_mps_step_gust": b.worst_att_deg_per_mps,
+            "worst_vane_deg_per_mps_step_gust": b.worst_vane_deg_per_mps,
+            "bounds_hold_on_the_box": bool(b.worst_hinf <= d.gamma_inf * (1 + 1e-6)
+                                           and b.worst_h2 <= r.gamma2_bound * (1 + 1e-6)),
+            "points": b.points,
+            "check_time_s": b.time_s})
+    return out
 
 
 def write_json_atomic(path: str | Path, doc: dict) -> None:
@@ -295,11 +513,18 @@ def load_gains(path: str | Path) -> dict:
         doc = json.loads(Path(path).read_text())
     except json.JSONDecodeError as exc:
         raise GainsError(f"{path}: not valid JSON: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise GainsError(f"{path}: not a text file: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise GainsError(f"{path}: not a gains file (a JSON {type(doc).__name__})")
     if doc.get("format") != GAINS_FORMAT:
         raise GainsError(f"{path}: not a gains file (format {doc.get('format')!r})")
     k = np.asarray(doc.get("K"), dtype=float)
     if k.shape != (3, 9) or not np.all(np.isfinite(k)):
         raise GainsError(f"{path}: 'K' must be a finite 3 x 9 matrix")
+    if np.max(np.abs(k)) > MAX_GAIN:
+        raise GainsError(f"{path}: 'K' has an entry of {np.max(np.abs(k)):.3g}, beyond the sane "
+                         f"bound {MAX_GAIN:g} (the design bounds ||K|| far below it)")
     if doc.get("state_names") != list(ATT_STATE_NAMES):
         raise GainsError(f"{path}: 'state_names' differ from {list(ATT_STATE_NAMES)}")
     u = np.asarray(doc.get("trim", {}).get("u"), dtype=float)

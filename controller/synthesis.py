@@ -312,11 +312,11 @@ def box_corners(bounds: Mapping[str, tuple[float, float]]) -> list[dict[str, flo
 # --------------------------------------------------------------------------------------------
 
 #: Default eps of the extended LMIs, in units of the scaled plant's time scale (see _slack).
-SLACK_FACTOR = 0.03
+SLACK_FACTOR = 0.1
 #: A minimal level that gives no usable gain is designed again this much (relative) above.
 LEVEL_RETRY = 1e-3
 #: Default number of re-centring steps of the vertex form.
-REFINE_STEPS = 4
+REFINE_STEPS = 6
 LYAPUNOV_FORMS = (lmi.COMMON, lmi.VERTEX)
 
 
