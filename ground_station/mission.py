@@ -197,8 +197,8 @@ async def fly_plan_async(
         mission = MissionRawAsync(system)
         listener = asyncio.create_task(_status_texts(telemetry, texts))
         watch = tk.VehicleWatch(telemetry)
-        await watch.first(timeout, say)
         await tk._wait_healthy(telemetry, timeout, say)
+        await watch.first(timeout, say)
         raw = [MissionItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1,
                            i.param2, i.param3, i.param4, i.x, i.y, i.z, 0)
                for i in plan.items]  # fmt: skip

@@ -305,11 +305,11 @@ async def takeoff_async(
         sdk, system = await _connect(url, timeout, say)
         action, telemetry = ActionAsync(system), TelemetryAsync(system)
         watch = VehicleWatch(telemetry)
+        await _wait_healthy(telemetry, timeout, say)  # a booting autopilot has no landed state
         await watch.first(timeout, say)
         if _in_air(watch.after("landed", -math.inf)):
             raise StepError(f"the vehicle is already in the air ({watch.describe()})",
                             EXIT_DENIED)
-        await _wait_healthy(telemetry, timeout, say)
         await _action(
             f"set take-off altitude {altitude:g} m", action.set_takeoff_altitude(altitude), say
         )
