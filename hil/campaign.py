@@ -668,6 +668,7 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
     n = int(round(c.duration * CONTROL_HZ))
     # records, time-major so that each control step writes one contiguous row
     att = np.empty((n, nv, 3))
+    att_sp = np.empty((n, nv, 3))  # the attitude setpoints, which the settling is scored on
     pos = np.empty((n, nv, 3))
     act = np.empty((n, nv, 4))
     t_col = np.empty(n)
@@ -684,7 +685,8 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
             p_, v_, q_, w_ = noise.apply(p_, v_, q_, w_, repeat=nd)
         for j, law in enumerate(laws):
             sl = slice(j * ns, (j + 1) * ns)
-            u[sl] = law.update_batch(p_[sl], v_[sl], q_[sl], w_[sl], hold, yaw, mode)[0]
+            u[sl], _, sp = law.update_batch(p_[sl], v_[sl], q_[sl], w_[sl], hold, yaw, mode)
+            att_sp[k, sl] = np.degrees(sp)
         if not alive.all():
             u[~alive] = u_safe
         if wb_i >= wind_block.shape[0]:
@@ -723,6 +725,7 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
             data = np.full((m, 24), np.nan)
             data[:, 0] = t_col[:m]
             data[:, 1:4] = att[:m, v]
+            data[:, 4:7] = att_sp[:m, v]
             data[:, 7:10] = pos[:m, v]
             data[:, 16:20] = act[:m, v]
             rec = FlightRecord(data=data, controller=laws[j].name, scenario=s.name, summary={})
