@@ -140,6 +140,12 @@ class EstimatorConfig:
         The same four gains while the vehicle is stationary: the accelerometer then reads
         gravity only, so high gains converge the attitude and learn the gyro bias in seconds
         (the magnetometer's are lower: its heading noise is larger).
+    kp_acc_air, ki_acc_air, kp_mag_air, ki_mag_air : float
+        The same four gains while the caller says the vehicle is in the air (`Estimator.in_air`,
+        from the flight controller's state): never stationary there, since a steady hover
+        reads like rest to gyro and accelerometer while the accelerometer takes the hover's slow
+        horizontal accelerations for tilt; a lower accelerometer weight and a slow bias, the
+        bias learnt at rest before take-off being kept.
     static_gyro_dev : float
         Stationary while the RMS deviation of the gyro from its 1 s mean stays below this
         (rad/s) ...
@@ -218,6 +224,10 @@ class EstimatorConfig:
     ki_acc_static: float = 1.0
     kp_mag_static: float = 1.0
     ki_mag_static: float = 0.25
+    kp_acc_air: float = 0.05
+    ki_acc_air: float = 0.002
+    kp_mag_air: float = 0.2
+    ki_mag_air: float = 0.01
     static_gyro_dev: float = 0.01
     static_accel_dev: float = 0.1
     startup_s: float = 1.5
@@ -353,7 +363,8 @@ _S_HAVE_GPS, _S_HAVE_BARO = 57, 58  # flags
 _S_CORR = 59  # cumulative corrections to pn, pe, pd, vn, ve, vd since the start, 6
 _S_HIST_I = 65  # next row of the history ring
 _S_BARO_RATIO, _S_GPS_POS_RATIO, _S_GPS_VEL_RATIO = 66, 67, 68  # test ratios
-N_STATE = 69
+_S_IN_AIR = 69  # flag: the caller says the vehicle is in the air (Estimator.in_air)
+N_STATE = 70
 
 # tuning vector (derived from EstimatorConfig once)
 _C_G = 0
@@ -374,7 +385,8 @@ _C_GATE, _C_GPS_DELAY, _C_GPS_RESET_S = 33, 34, 35
 _C_IMU_TIMEOUT, _C_MAG_TIMEOUT, _C_BARO_TIMEOUT, _C_GPS_TIMEOUT = 36, 37, 38, 39
 _C_POS_CONVERGED = 40
 _C_TWO = 41  # 2.0 at run time: x ** 2 as libm's pow, as CPython computes it (not x * x)
-N_CONFIG = 42
+_C_GAINS_AIR = 42  # kp_acc, ki_acc, kp_mag, ki_mag in the air
+N_CONFIG = 46
 
 N_HIST_COLS = 7  # t, pn, pe, pd, vn, ve, vd (each less the corrections up to then)
 
@@ -571,9 +583,11 @@ def _imu_step(st, hist, cnt, cfg, t, g, a, m, baro, mode, out):
         st[lp + 5] += beta * d5
         st[_S_DEV_G] += beta * (d0 * d0 + d1 * d1 + d2 * d2 - st[_S_DEV_G])
         st[_S_DEV_A] += beta * (d3 * d3 + d4 * d4 + d5 * d5 - st[_S_DEV_A])
-        static = st[_S_DEV_G] < cfg[_C_STATIC_G2] and st[_S_DEV_A] < cfg[_C_STATIC_A2]
+        in_air = st[_S_IN_AIR] != 0.0
+        static = (not in_air and st[_S_DEV_G] < cfg[_C_STATIC_G2]
+                  and st[_S_DEV_A] < cfg[_C_STATIC_A2])
         st[_S_STATIC] = 1.0 if static else 0.0
-        gi = _C_GAINS_STATIC if static else _C_GAINS
+        gi = _C_GAINS_AIR if in_air else (_C_GAINS_STATIC if static else _C_GAINS)
         kp_acc, ki_acc, kp_mag, ki_mag = cfg[gi], cfg[gi + 1], cfg[gi + 2], cfg[gi + 3]
         startup = t - st[_S_T_ALIGN] < cfg[_C_STARTUP_S]
         if startup:
@@ -1055,6 +1069,8 @@ class Estimator:
         cfg[_C_BARO_TIMEOUT], cfg[_C_GPS_TIMEOUT] = c.baro_timeout_s, c.gps_timeout_s
         cfg[_C_POS_CONVERGED] = c.pos_converged_m
         cfg[_C_TWO] = 2.0
+        cfg[_C_GAINS_AIR:_C_GAINS_AIR + 4] = (c.kp_acc_air, c.ki_acc_air, c.kp_mag_air,
+                                              c.ki_mag_air)
         self._cfg = cfg
         self._st = np.zeros(N_STATE)
         self._hist = np.zeros((self._n_hist, N_HIST_COLS))
@@ -1087,6 +1103,17 @@ class Estimator:
 
     def _reject(self, reason: str) -> None:
         self._cnt[_REASON_INDEX[reason]] += 1
+
+    @property
+    def in_air(self) -> bool:
+        """Whether the vehicle is in the air, as the caller (the flight controller's state
+        machine) says; False after a reset. In the air it is never taken as stationary and the
+        ``*_air`` gains apply."""
+        return bool(self._st[_S_IN_AIR] != 0.0)
+
+    @in_air.setter
+    def in_air(self, value: bool) -> None:
+        self._st[_S_IN_AIR] = 1.0 if value else 0.0
 
     @property
     def rejected(self) -> dict[str, int]:
@@ -1334,6 +1361,11 @@ class FlightControllerEstimator:
     def reset(self) -> None:
         self._est = None
         self._last = None
+
+    def set_in_air(self, in_air: bool) -> None:
+        """Tell the estimator whether the vehicle is in the air (`Estimator.in_air`)."""
+        if self._est is not None:
+            self._est.in_air = in_air
 
 
 def make_estimator() -> FlightControllerEstimator:

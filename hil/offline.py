@@ -113,6 +113,8 @@ def fly(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
             p_, v_, q_, w_ = noise.apply(truth.pos_ned[None], truth.vel_ned[None],
                                          truth.quat[None], truth.rates[None])
             est = Estimate(t, p_[0], v_[0], q_[0], w_[0])
+        if estimator is not None:  # as hil-fc tells its estimator (the state machine's state)
+            estimator.in_air = flight.sm.state.in_air if flight is not None else True
         if flight is not None:
             cmd = flight.step(t, est)
         else:
