@@ -1,9 +1,13 @@
-"""Benchmark of the LMI synthesis library on a seeded 12-state hover-like plant.
+"""Benchmark of the LMI synthesis: speed targets of issue 17 and the bounds' conservatism.
 
-Run ``python bench/bench_synthesis.py`` (add ``--small`` for a 4-state toy size).  Prints the
-CPU, the solve time of the H-infinity, H2, mixed and polytopic (4-vertex) designs, and the gap of
-each H-infinity bound to the Riccati optimum in percent.  `run(small)` returns the same figures
-as a dictionary so that a test suite can call it on the tiny size.
+Run ``python bench/bench_synthesis.py`` (``--small``: 4-state plants and the nominal saucer
+only; ``--vertex-box``: also the saucer's 8-vertex design in the vertex Lyapunov form, minutes).
+Prints the CPU and the load average, a reference measured in the same run (the Riccati
+bisection and the LQR solve of the same plants), the time of each design against its target
+(the shipped robust 8-vertex design <= 1.5 s whole, the nominal mixed design <= 0.3 s, 4-state
+plants <= 0.05 s each), the gap of each bound to the exact optimum, the mixed bound's gap to the
+LQR cost on SGC97 and HE1 in both Lyapunov forms, and the saucer's guarantee beside the true
+worst case on the box.  `run(small)` returns the figures as a dictionary.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ import numpy as np
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from controller.references import h2_optimal_cost, hinf_optimal_level  # noqa: E402
+from controller.norms import hinf_norm  # noqa: E402
+from controller.references import h2_optimal_cost, hinf_optimal_level, lqr_h2_gain  # noqa: E402
 from controller.synthesis import (  # noqa: E402
     box_corners,
     h2_state_feedback,
@@ -97,7 +102,7 @@ def cpu_description() -> str:
     return f"{model}, {os.cpu_count()} logical cores"
 
 
-def run(small: bool = False) -> dict[str, float | int | str]:
+def run(small: bool = False, vertex_box: bool = False) -> dict[str, float | int | str]:
     """Solve the four designs and return their figures.
 
     Parameters
@@ -116,11 +121,14 @@ def run(small: bool = False) -> dict[str, float | int | str]:
     A, B1, B2, C1, D12 = p["A"], p["B1"], p["B2"], p["C1"], p["D12"]
     out: dict[str, float | int | str] = {"n_states": A.shape[0], "cpu": cpu_description()}
 
+    out["load_average_start"] = os.getloadavg()
     t0 = time.perf_counter()
     g_opt = hinf_optimal_level(A, B1, B2, C1, D12)
     out["riccati_bisection_s"] = time.perf_counter() - t0
     out["hinf_riccati_optimum"] = g_opt
+    t0 = time.perf_counter()
     out["h2_lqr_optimum"] = h2_optimal_cost(A, B1, B2, C1, D12)
+    out["lqr_solve_s"] = time.perf_counter() - t0
 
     hinf = hinf_state_feedback(A, B1, B2, C1, None, D12)
     out["hinf_solve_s"] = hinf.solve_time
@@ -202,103 +210,191 @@ def run(small: bool = False) -> dict[str, float | int | str]:
     out["polytopic_bound"] = poly.gamma_inf_bound
     out["polytopic_worst_vertex_optimum"] = vertex_opt
     out["polytopic_gap_pct"] = 100.0 * (poly.gamma_inf_bound / vertex_opt - 1.0)
-    out.update(saucer_design(small))
+    out.update(reference_plants())
+    out.update(saucer_design(small, vertex_box))
+    out["load_average_end"] = os.getloadavg()
     return out
 
 
-def saucer_design(small: bool = False) -> dict[str, float]:
-    """The saucer's own attitude design (controller/design.py) at its weights: the mixed
-    design's solve time, nominal and over the 8-vertex box, and its H-infinity gaps."""
+def reference_plants() -> dict[str, float]:
+    """SGC97 and HE1: design times (4 and 3 states) and the mixed bound's gap to the LQR cost
+    at gamma_inf = 1.001 x the LQR gain's own norm (the exact mixed optimum), both forms."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests.reference_plants import REFERENCE_PLANTS
+
+    res: dict[str, float] = {}
+    for name, make in REFERENCE_PLANTS.items():
+        p = make()
+        K_lqr, cost = lqr_h2_gain(p["A"], p["B2w"], p["B2"], p["C2"], p["D2"])
+        gamma = 1.001 * hinf_norm(p["A"] + p["B2"] @ K_lqr, p["Bi"], p["Ci"] + p["Di"] @ K_lqr)
+        t0 = time.perf_counter()
+        hinf_optimal_level(p["A"], p["Bi"], p["B2"], p["Ci"], p["Di"])
+        res[f"{name}_riccati_s"] = time.perf_counter() - t0
+        h = hinf_state_feedback(p["A"], p["Bi"], p["B2"], p["Ci"], None, p["Di"],
+                                1.05 * hinf_optimal_level(p["A"], p["Bi"], p["B2"], p["Ci"],
+                                                          p["Di"]))
+        res[f"{name}_hinf_solve_s"] = h.solve_time
+        for form in ("common", "vertex"):
+            m = mixed_h2_hinf(p["A"], p["B2"], Bw_inf=p["Bi"], Cz_inf=p["Ci"], Dzu_inf=p["Di"],
+                              Bw_h2=p["B2w"], Cz_h2=p["C2"], Dzu_h2=p["D2"], gamma_inf=gamma,
+                              lyapunov=form)
+            res[f"{name}_mixed_{form}_solve_s"] = m.solve_time
+            res[f"{name}_mixed_{form}_solves"] = m.solves
+            res[f"{name}_mixed_{form}_status"] = m.status
+            res[f"{name}_mixed_{form}_gap_pct"] = 100.0 * (m.gamma2_bound / cost - 1.0)
+            res[f"{name}_mixed_{form}_true_gap_pct"] = 100.0 * (m.h2_norm / cost - 1.0)
+        res[f"{name}_n_states"] = p["A"].shape[0]
+    return res
+
+
+def saucer_design(small: bool = False, vertex_box: bool = False) -> dict[str, float]:
+    """The saucer's own attitude design (controller/design.py): the nominal mixed design, the
+    shipped robust 8-vertex design as hil-design runs it (unless `small`), its guarantee
+    beside the true worst case on the box, and with `vertex_box` the vertex form too."""
     from controller.design import DesignWeights, design_attitude, design_model, generalized_plant
 
     params = __import__("plant.params", fromlist=["load_params"]).load_params()
     w = DesignWeights()
+    design_model(params)  # the plant's numba kernels compiled or loaded from the cache
     g = generalized_plant(design_model(params), w)
+    t0 = time.perf_counter()
     ric = hinf_optimal_level(g["A"], g["Bw_inf"], g["B2"], g["Cz_inf"], g["Dzu_inf"])
+    res = {"saucer_riccati_s": time.perf_counter() - t0, "saucer_riccati_hinf_optimum": ric}
     free = hinf_state_feedback(g["A"], g["Bw_inf"], g["B2"], g["Cz_inf"], None, g["Dzu_inf"])
-    res = {"saucer_riccati_hinf_optimum": ric,
-           "saucer_lmi_hinf_optimum_unconstrained": free.gamma_inf_bound,
-           "saucer_lmi_vs_riccati_gap_pct": 100.0 * (free.gamma_inf_bound / ric - 1.0)}
-    nominal = design_attitude(params, w, robust=False)
+    res["saucer_lmi_hinf_optimum_unconstrained"] = free.gamma_inf_bound
+    res["saucer_lmi_vs_riccati_gap_pct"] = 100.0 * (free.gamma_inf_bound / ric - 1.0)
+    nominal = design_attitude(params, w, robust=False, check_box=False)
     res["saucer_mixed_nominal_solve_s"] = nominal.result.solve_time
+    res["saucer_nominal_synthesis_s"] = nominal.times["synthesis_s"]
+    res["saucer_mixed_nominal_status"] = nominal.result.status
     res["saucer_mixed_nominal_gamma_inf"] = nominal.gamma_inf
     res["saucer_mixed_nominal_gap_to_riccati_pct"] = 100.0 * (nominal.gamma_inf / ric - 1.0)
-    if not small:
-        robust = design_attitude(params, w, robust=True)
-        res["saucer_mixed_robust_solve_s"] = robust.result.solve_time
-        res["saucer_design_robust_total_s"] = robust.total_time
-        res["saucer_mixed_robust_gamma_inf"] = robust.gamma_inf
-        res["saucer_mixed_robust_gap_to_riccati_pct"] = 100.0 * (robust.gamma_inf / ric - 1.0)
+    if small:
+        return res
+    robust = design_attitude(params, w, robust=True)
+    r, box = robust.result, robust.box
+    res.update({
+        "saucer_robust_total_s": robust.total_time,
+        "saucer_robust_synthesis_s": robust.times["synthesis_s"],
+        "saucer_robust_models_s": robust.times["models_s"],
+        "saucer_robust_box_check_s": robust.times["box_check_s"],
+        "saucer_robust_hinf_optimum_s": robust.hinf_optimum.solve_time,
+        "saucer_robust_hinf_optimum_status": robust.hinf_optimum.status,
+        "saucer_mixed_robust_solve_s": r.solve_time,
+        "saucer_mixed_robust_status": r.status,
+        "saucer_mixed_robust_iterations": r.iterations,
+        "saucer_cond_X_scaled": r.conditioning["cond_X_scaled"],
+        "saucer_cond_X_unscaled": r.conditioning["cond_X_unscaled"],
+        "saucer_lmi_hinf_optimum_box": robust.hinf_optimum.gamma_inf_bound,
+        "saucer_mixed_robust_gamma_inf": robust.gamma_inf,
+        "saucer_mixed_robust_gamma2": r.gamma2_bound,
+        "saucer_true_hinf_worst_vertex": r.hinf_norm,
+        "saucer_true_hinf_worst_grid": box.worst_grid_hinf,
+        "saucer_true_hinf_worst_random": box.worst_random_hinf,
+        "saucer_true_h2_worst_grid": box.worst_grid_h2,
+        "saucer_full_loop_worst_max_real": box.worst_full_max_real,
+    })
+    if vertex_box:
+        v = design_attitude(params, w, robust=True, lyapunov="vertex", check_box=False)
+        res.update({
+            "saucer_vertex_synthesis_s": v.times["synthesis_s"],
+            "saucer_vertex_hinf_optimum_box": v.hinf_optimum.gamma_inf_bound,
+            "saucer_vertex_hinf_optimum_true_worst": v.hinf_optimum.hinf_norm,
+            "saucer_vertex_gamma2": v.result.gamma2_bound,
+            "saucer_vertex_status": v.result.status,
+        })
     return res
+
+
+def _target(seconds: float, limit: float) -> str:
+    return f"{seconds:7.3f} s (target <= {limit:g} s: {'met' if seconds <= limit else 'MISSED'})"
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point: print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--small", action="store_true", help="4-state toy plant")
+    parser.add_argument("--small", action="store_true", help="4-state plants, nominal saucer")
+    parser.add_argument("--vertex-box", action="store_true",
+                        help="also the saucer's 8-vertex design in the vertex form (minutes)")
     args = parser.parse_args(argv)
-    fig = run(small=args.small)
+    fig = run(small=args.small, vertex_box=args.vertex_box)
+    la0, la1 = fig["load_average_start"], fig["load_average_end"]
     print(f"CPU: {fig['cpu']}")
+    print(f"load average (1, 5, 15 min): start {la0[0]:.2f} {la0[1]:.2f} {la0[2]:.2f}, end "
+          f"{la1[0]:.2f} {la1[1]:.2f} {la1[2]:.2f}")
+    print(f"reference, same run: Riccati bisection of the {fig['n_states']}-state plant "
+          f"{fig['riccati_bisection_s']:.3f} s, its LQR {fig['lqr_solve_s'] * 1e3:.2f} ms; "
+          f"Riccati bisection of the saucer's 9-state plant {fig['saucer_riccati_s']:.3f} s")
     print(f"plant: {fig['n_states']} states (hover-like, seeded)")
-    print(
-        f"Riccati H-inf optimum {fig['hinf_riccati_optimum']:.6g} "
-        f"(bisection {fig['riccati_bisection_s']:.3f} s), LQR H2 optimum "
-        f"{fig['h2_lqr_optimum']:.6g}"
-    )
     rows = [
-        (
-            "H-inf (min gamma)",
-            "hinf_solve_s",
-            f"bound {fig['hinf_bound']:.6g}",
-            fig["hinf_gap_pct"],
-        ),
-        (
-            "H2 (min trace Z)",
-            "h2_solve_s",
-            f"bound {fig['h2_bound']:.6g} ({fig['h2_gap_pct']:+.4f} % vs LQR)",
-            None,
-        ),
-        (
-            "mixed H2/H-inf",
-            "mixed_solve_s",
-            f"gamma_inf {fig['mixed_gamma_inf']:.6g}, true "
-            f"{fig['mixed_true_hinf']:.6g}, H2 bound {fig['mixed_h2_bound']:.6g} "
-            f"(eq. 30 scaling: {fig['mixed_paper_scaling_h2_bound']:.6g})",
-            fig["mixed_gap_pct"],
-        ),
-        (
-            "mixed, beta search",
-            "mixed_search_solve_s",
-            f"H2 bound {fig['mixed_search_h2_bound']:.6g} at beta "
-            f"{fig['mixed_search_scaling']:.4g}",
-            fig["mixed_gap_pct"],
-        ),
-        (
-            f"polytopic H-inf ({fig['polytopic_vertices']} vertices)",
-            "polytopic_solve_s",
-            f"bound {fig['polytopic_bound']:.6g} vs worst-vertex optimum "
-            f"{fig['polytopic_worst_vertex_optimum']:.6g}",
-            fig["polytopic_gap_pct"],
-        ),
+        ("H-inf (min gamma)", "hinf_solve_s", f"bound {fig['hinf_bound']:.6g}",
+         fig["hinf_gap_pct"]),
+        ("H2 (min trace Z)", "h2_solve_s",
+         f"bound {fig['h2_bound']:.6g} ({fig['h2_gap_pct']:+.4f} % vs LQR)", None),
+        ("mixed H2/H-inf", "mixed_solve_s",
+         f"gamma_inf {fig['mixed_gamma_inf']:.6g}, true {fig['mixed_true_hinf']:.6g}, H2 bound "
+         f"{fig['mixed_h2_bound']:.6g} (eq. 30 scaling: {fig['mixed_paper_scaling_h2_bound']:.6g})",
+         fig["mixed_gap_pct"]),
+        ("mixed, beta search", "mixed_search_solve_s",
+         f"H2 bound {fig['mixed_search_h2_bound']:.6g} at beta {fig['mixed_search_scaling']:.4g}",
+         fig["mixed_gap_pct"]),
+        (f"polytopic H-inf ({fig['polytopic_vertices']} vertices)", "polytopic_solve_s",
+         f"bound {fig['polytopic_bound']:.6g} vs worst-vertex optimum "
+         f"{fig['polytopic_worst_vertex_optimum']:.6g}", fig["polytopic_gap_pct"]),
     ]
-    print("saucer attitude design (9 states, controller/design.py weights):")
-    print(f"  Riccati H-inf optimum {fig['saucer_riccati_hinf_optimum']:.6g}; LMI optimum "
-          f"without region/gain bound {fig['saucer_lmi_hinf_optimum_unconstrained']:.6g} "
-          f"({fig['saucer_lmi_vs_riccati_gap_pct']:+.4f} %)")
-    print(f"  mixed, nominal plant : {fig['saucer_mixed_nominal_solve_s']:.3f} s (target <= 1 s),"
-          f" gamma_inf {fig['saucer_mixed_nominal_gamma_inf']:.4g} = "
-          f"{fig['saucer_mixed_nominal_gap_to_riccati_pct']:+.1f} % above the Riccati optimum "
-          "(pole region and gain bound)")
-    if "saucer_mixed_robust_solve_s" in fig:
-        print(f"  mixed, 8-vertex box  : {fig['saucer_mixed_robust_solve_s']:.3f} s (whole "
-              f"design {fig['saucer_design_robust_total_s']:.1f} s), gamma_inf "
-              f"{fig['saucer_mixed_robust_gamma_inf']:.4g} = "
-              f"{fig['saucer_mixed_robust_gap_to_riccati_pct']:+.1f} % above")
+    limit = 0.05 if fig["n_states"] <= 4 else None
     for name, key, detail, gap in rows:
         gap_text = "" if gap is None else f", H-inf gap to Riccati {gap:+.4f} %"
         inner = key.replace("_solve_s", "_solver_s")
         solver = f" (solver {fig[inner]:.3f} s)" if inner in fig else ""
-        print(f"{name:32s} {fig[key]:7.3f} s{solver}  {detail}{gap_text}")
+        timing = _target(fig[key], limit) if (limit and "search" not in key
+                                              and "polytopic" not in key) else \
+            f"{fig[key]:7.3f} s"
+        print(f"{name:32s} {timing}{solver}  {detail}{gap_text}")
+    print("reference plants, mixed bound at gamma_inf = 1.001 x the LQR gain's norm (exact "
+          "optimum: the LQR cost):")
+    for name in ("SGC97", "HE1"):
+        n = fig[f"{name}_n_states"]
+        print(f"  {name} ({n} states): H-inf design {_target(fig[f'{name}_hinf_solve_s'], 0.05)};"
+              f" mixed common {_target(fig[f'{name}_mixed_common_solve_s'], 0.05)}, bound "
+              f"{fig[f'{name}_mixed_common_gap_pct']:+.1f} % ({fig[f'{name}_mixed_common_status']})"
+              f"; mixed vertex {fig[f'{name}_mixed_vertex_solve_s']:.3f} s in "
+              f"{fig[f'{name}_mixed_vertex_solves']} solves, bound "
+              f"{fig[f'{name}_mixed_vertex_gap_pct']:+.1f} % "
+              f"({fig[f'{name}_mixed_vertex_status']}); true H2 of the gains "
+              f"{fig[f'{name}_mixed_common_true_gap_pct']:+.1f} % and "
+              f"{fig[f'{name}_mixed_vertex_true_gap_pct']:+.1f} %; Riccati "
+              f"{fig[f'{name}_riccati_s'] * 1e3:.1f} ms")
+    print("saucer attitude design (9 states, controller/design.py weights):")
+    print(f"  Riccati H-inf optimum {fig['saucer_riccati_hinf_optimum']:.6g}; LMI optimum "
+          f"without region/gain bound {fig['saucer_lmi_hinf_optimum_unconstrained']:.6g} "
+          f"({fig['saucer_lmi_vs_riccati_gap_pct']:+.4f} %)")
+    print(f"  mixed, nominal plant : {_target(fig['saucer_mixed_nominal_solve_s'], 0.3)} "
+          f"({fig['saucer_mixed_nominal_status']}), H-inf optimum and mixed "
+          f"{fig['saucer_nominal_synthesis_s']:.3f} s, gamma_inf "
+          f"{fig['saucer_mixed_nominal_gamma_inf']:.4g}")
+    if "saucer_robust_total_s" in fig:
+        print(f"  shipped 8-vertex design, whole: {_target(fig['saucer_robust_total_s'], 1.5)}"
+              f" = models {fig['saucer_robust_models_s']:.3f} s + H-inf optimum "
+              f"{fig['saucer_robust_hinf_optimum_s']:.3f} s "
+              f"({fig['saucer_robust_hinf_optimum_status']}) + mixed "
+              f"{fig['saucer_mixed_robust_solve_s']:.3f} s ({fig['saucer_mixed_robust_status']}"
+              f", {fig['saucer_mixed_robust_iterations']} iterations) + box check "
+              f"{fig['saucer_robust_box_check_s']:.3f} s")
+        print(f"  conditioning: cond(X) {fig['saucer_cond_X_scaled']:.3g} scaled, "
+              f"{fig['saucer_cond_X_unscaled']:.3g} in the design units")
+        print(f"  guarantee: H-inf optimum of the box {fig['saucer_lmi_hinf_optimum_box']:.4f}, "
+              f"level {fig['saucer_mixed_robust_gamma_inf']:.4f}, H2 bound "
+              f"{fig['saucer_mixed_robust_gamma2']:.4f}; true worst H-inf: vertices "
+              f"{fig['saucer_true_hinf_worst_vertex']:.4f}, 3^3 grid "
+              f"{fig['saucer_true_hinf_worst_grid']:.4f}, random interior "
+              f"{fig['saucer_true_hinf_worst_random']:.4f}; full loop worst pole "
+              f"{fig['saucer_full_loop_worst_max_real']:.3f} 1/s")
+    if "saucer_vertex_synthesis_s" in fig:
+        print(f"  vertex form, 8 vertices: synthesis {fig['saucer_vertex_synthesis_s']:.1f} s, "
+              f"H-inf optimum of the box {fig['saucer_vertex_hinf_optimum_box']:.4f} (true worst"
+              f" vertex of its gain {fig['saucer_vertex_hinf_optimum_true_worst']:.4f}), H2 "
+              f"bound {fig['saucer_vertex_gamma2']:.4f} ({fig['saucer_vertex_status']})")
     return 0
 
 
