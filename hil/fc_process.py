@@ -522,6 +522,11 @@ class FlightController:
         # they take effect from the next sample's target, 4 ms later, as PX4's navigator
         # output reaches its controllers on their next cycle.
         ap.update_state_machine(now)
+        # (issue 14) the estimator is told whether the vehicle is in the air (never stationary
+        # there), as PX4's estimator hears the land detector
+        set_in_air = getattr(estimator, "set_in_air", None)
+        if set_in_air is not None:
+            set_in_air(sm.state.in_air)
         return cmd
 
     def _simulation_restarted(self, t_s: float) -> None:
