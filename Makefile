@@ -3,11 +3,15 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
+# numba's cache folder is named after a hash of the compiled sources (plant/_jit.py): the warm
+# stamp inside it makes `warm` run once per version of those sources
+NUMBA_CACHE := $(shell $(PYTHON) plant/_jit.py)
+WARM_STAMP := $(NUMBA_CACHE)/warm-hil-fc
 export MAVLINK20 := 1
 # keep Rerun's analytics off and its config out of the home folder during tests
 export RERUN_ANALYTICS := 0
 
-.PHONY: all demo test lint bench fuzz sysdeps clean
+.PHONY: all demo test lint bench fuzz sysdeps warm clean
 
 all: test
 
@@ -25,13 +29,21 @@ sysdeps:
 	    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq socat >/dev/null; \
 	  else echo "socat missing and not root: the serial-link tests will be skipped"; fi; }
 
+# Compile hil-plant's and hil-fc's kernels into numba's cache once, so that the first flight
+# does not wait for them (they start anyway: links up, not ready until compiled).
+warm: $(WARM_STAMP)
+
+$(WARM_STAMP): | $(STAMP)
+	@echo "warming numba's cache for these sources (once, a minute or two on 2 cores)"
+	$(BIN)/python -m hil.startup
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-test: $(STAMP) sysdeps lint
+test: $(STAMP) sysdeps lint warm
 	$(BIN)/pytest -q
 
-demo: $(STAMP)
+demo: $(STAMP) warm
 	$(BIN)/hil-demo $(DEMO_ARGS)
 
 bench: $(STAMP)

@@ -175,7 +175,10 @@ def main(argv: list[str] | None = None) -> int:
         fc_args = ["hil-fc", "--sim", f"tcp:127.0.0.1:{sim_port}",
                    "--gcs", f"udpout:127.0.0.1:{gcs_port}",
                    "--gcs", f"udpout:127.0.0.1:{api_port}",
-                   "--gcs", f"udpout:127.0.0.1:{watch_port}"]
+                   "--gcs", f"udpout:127.0.0.1:{watch_port}",
+                   # the landing at the control step of --land-at (the station's land command
+                   # below, started then, reached the FC seconds late: 36.1 s for 32)
+                   "--land-at", str(a.land_at)]
         if a.truth:
             fc_args.append("--truth")
         procs.start("fc", fc_args)

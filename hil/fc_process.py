@@ -8,11 +8,14 @@ flags and the sensor's ``time_usec``. HIL_GPS feeds the estimator and GPS_RAW_IN
 HIL_STATE_QUATERNION is the estimate with ``--truth``. Towards ground stations (``--gcs``,
 repeatable) the :class:`hil.autopilot.autopilot.Autopilot` speaks PX4's dialect of MAVLink.
 
-Simulator watchdog: HIL_SENSOR silent for ``SIM_LOSS_S`` (wall clock) means the plant died or
-stalled: the flight controller, which only ever answers sensor samples, has stopped commanding;
-it says so to the ground (STATUSTEXT CRITICAL, SYS_STATUS with the sensor health bits cleared)
-and reports the recovery when samples return. A 1 Hz HEARTBEAT goes to the plant, so that a
-UDP simulator (``udpin:``) learns where to send. Ground links: ``--signing-key`` (MAVLink 2
+Simulator watchdog, with PX4's timeouts: HIL_SENSOR silent for ``SIM_STALL_S`` (wall clock)
+clears the sensor health bits (SYS_STATUS sent at once); silent for ``SIM_LOSS_S``, PX4's sensor
+timeout (its sensors module's ``SENSOR_TIMEOUT``, 300 ms), means the plant died or stalled: the
+flight controller, which only ever answers sensor samples, has stopped commanding, and says so
+(STATUSTEXT CRITICAL "simulator lost") and reports the recovery when samples return (NOTICE).
+A shorter stall that recovered is a WARNING ("simulator stalled"), at most one every
+``STALL_TEXT_INTERVAL_S`` with the count of the others. A 1 Hz HEARTBEAT goes to the plant, so
+that a UDP simulator (``udpin:``) learns where to send. Ground links: ``--signing-key`` (MAVLink 2
 signing), ``--gcs-sysid`` (allow-list), ``--bind`` (listeners beyond loopback), see
 ``docs/safety.md``.
 
@@ -40,20 +43,31 @@ import importlib
 import inspect
 import logging
 import math
+import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterable
-from typing import Any, Protocol
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from hil.autopilot import telemetry as tm
-from hil.autopilot.autopilot import DEFAULT_GCS_URLS, Autopilot, Estimate
-from hil.autopilot.params import ParamRegistry, Tunable
+from hil.autopilot.params import ParamRegistry, Tunable, default_registry
 from hil.autopilot.state_machine import FlightState, Target, Transition
 from hil.link import Link, LinkError, listen_url, read_signing_key
+from hil.process_args import (
+    OneLineParser,
+    check_readable,
+    factory_spec,
+    positive_int,
+    positive_seconds,
+    readable_file,
+    sysid,
+)
 from hil.realtime import add_priority_argument, apply_priority, lockstep_spin_s, settle
+from hil.startup import BootingAutopilot, KernelLoader, announce_compile
 from hil.wire import (
     HIL_ACTUATOR_CONTROLS,
     ActuatorCommand,
@@ -63,8 +77,10 @@ from hil.wire import (
     hil_state_to_truth,
     mavlink2,
 )
-from plant.geodesy import Home, geodetic_to_ned
 from plant.readings import GpsReading, ImuReading, TruthSample
+
+if TYPE_CHECKING:
+    from hil.autopilot.autopilot import Autopilot
 
 __all__ = [
     "ControlLaw",
@@ -84,10 +100,13 @@ DEFAULT_ESTIMATOR = "controller.estimator:make_estimator"
 SIM_RESTART_S = 0.5  # sim time going back more than this (or at all after a reconnection): restart
 TRUTH_MAX_AGE_S = 0.1  # truth older than this (sim time) makes the truth estimator unhealthy
 TRUTH_WAIT_S = 0.002  # --truth: how long a sample waits for the truth sent right behind it
-SIM_LOSS_S = 0.08  # HIL_SENSOR silence (wall clock) that means the simulator is lost
+SIM_STALL_S = 0.08  # HIL_SENSOR silence (wall clock) after which the sensors are unhealthy
+SIM_LOSS_S = 0.3  # ... and the simulator lost (PX4's SENSOR_TIMEOUT: a sensor fails after it)
+STALL_TEXT_INTERVAL_S = 10.0  # at most one "simulator stalled" WARNING per this (s, wall)
 MAX_RANGE_M = (100_000.0, 10_000.0)  # a fix or truth farther from the origin (horizontal,
 # vertical, m) is refused: it would be a teleport, and a home there would be out of range
 SIM_HEARTBEAT_S = 1.0
+DEFAULT_GCS_URLS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")  # the autopilot's
 RACING_GAP_S = 0.0015  # samples closer than this (wall): the plant runs lockstep faster than
 # real time (in real time they come every 4 ms): then busy-poll for the next one
 _NO_OUTPUT = (0.0, 0.0, 0.0, 0.0)
@@ -95,6 +114,18 @@ _MAX_HORIZONTAL_M, _MAX_VERTICAL_M = MAX_RANGE_M
 _isfinite = math.isfinite
 _ERROR_KEYS = tuple((f"max_{k}", f"sumsq_{k}") for k in ("attitude_deg", "position_m",
                                                           "velocity_mps"))
+
+
+def load_flight_stack() -> None:
+    """Import the autopilot and the geodesy, whose modules import numba (and compile it on a
+    cold cache): ``hil-fc`` opens its links before this runs (:mod:`hil.startup`), everything
+    here that uses them calls it first. Cheap once done."""
+    global Autopilot, Estimate, Home, geodetic_to_ned, tm  # noqa: PLW0603
+    if "tm" in globals():
+        return
+    from hil.autopilot import telemetry as tm
+    from hil.autopilot.autopilot import Autopilot, Estimate
+    from plant.geodesy import Home, geodetic_to_ned
 
 
 class ControlLaw(Protocol):
@@ -120,6 +151,7 @@ class TruthEstimator:
     the controller package provides an estimator."""
 
     def __init__(self) -> None:
+        load_flight_stack()
         self._truth: TruthSample | None = None
         self._imu_time = -math.inf
 
@@ -309,8 +341,8 @@ class FlightController:
         Control law (see the module docstring).
     sim_url : str
         Simulator link (pymavlink connection string).
-    gcs_urls : sequence of str
-        Ground-station links.
+    gcs_urls : sequence of str or Link
+        Ground-station links (strings, or links open as the autopilot opens them).
     estimator : object, optional
         State estimator; None uses ground truth (:class:`TruthEstimator`).
     baud : int
@@ -321,6 +353,11 @@ class FlightController:
         MAVLink 2 signing key of the ground links (32 bytes).
     gcs_sysids : iterable of int, optional
         System ids allowed to command over the ground links (default: any).
+    params : ParamRegistry, optional
+        The autopilot's parameters (default: a fresh :func:`default_registry`); ``hil-fc``
+        passes the one it served while booting.
+    land_at_s : float, optional
+        Simulated time (s) at which to land, at that control step (``--land-at``).
     """
 
     def __init__(
@@ -333,9 +370,15 @@ class FlightController:
         log_interval_s: float = 10.0,
         signing_key: bytes | None = None,
         gcs_sysids: Iterable[int] | None = None,
+        params: ParamRegistry | None = None,
+        land_at_s: float | None = None,
     ) -> None:
-        self.autopilot = Autopilot(list(gcs_urls), health=tm.SensorHealth(timeout_s=SIM_LOSS_S),
-                                   signing_key=signing_key, gcs_sysids=gcs_sysids)
+        load_flight_stack()
+        self.land_at_s = land_at_s
+        self._landed_at = False  # --land-at done in this simulation
+        self.autopilot = Autopilot(list(gcs_urls), health=tm.SensorHealth(timeout_s=SIM_STALL_S),
+                                   signing_key=signing_key, gcs_sysids=gcs_sysids,
+                                   params=params)
         self.autopilot.sm.on_transition = self._on_transition
         self.law = LawAdapter(law, self.autopilot.params)
         self.autopilot.attitude_setpoint_of = self.law.current_attitude_setpoint
@@ -350,13 +393,16 @@ class FlightController:
                                                           "velocity_mps")}}
         self.counts = {
             "sensor_steps": 0, "gps": 0, "truth": 0, "no_estimate_steps": 0, "sim_restarts": 0,
-            "sim_losses": 0, "implausible_position": 0,
+            "sim_stalls": 0, "sim_losses": 0, "implausible_position": 0,
         }  # fmt: skip
         self._last_sensor_wall: float | None = None
         self._sample_gap_s = math.inf  # wall time between the last two sensor batches
         self._truth_usec = -1  # time stamp of the last truth flown on (-1: none yet)
         self._lockstep_spin_s = lockstep_spin_s()  # 0 under SCHED_FIFO (hil/realtime.py)
-        self._sim_lost_at: float | None = None
+        self._sim_lost_at: float | None = None  # wall time the loss was reported
+        self._stalled = False  # sensors silent beyond SIM_STALL_S (health cleared)
+        self._stall_text_at = -math.inf
+        self._stalls_untold = 0  # stalls since the last "simulator stalled" text
         self._sim_hb_next = 0.0
         self.stop_event = threading.Event()
         self._last_cmd: ActuatorCommand | None = None
@@ -402,12 +448,28 @@ class FlightController:
         if sensors:
             if self._last_sensor_wall is not None:
                 self._sample_gap_s = now - self._last_sensor_wall
-            self._last_sensor_wall = now
-            if self._sim_lost_at is not None:
-                gap = now - self._sim_lost_at + SIM_LOSS_S
-                self._sim_lost_at = None
-                self._report_sim(mavlink2.MAV_SEVERITY_NOTICE,
-                                 f"simulator back after {gap:.2f} s: sensors healthy")
+            last, self._last_sensor_wall = self._last_sensor_wall, now
+            if self._stalled:
+                self._sensors_back(now - last)
+
+    def _sensors_back(self, gap_s: float) -> None:
+        """Samples again after ``gap_s`` (s, wall) of silence: a loss's recovery (NOTICE) or a
+        short stall (WARNING, rate-limited)."""
+        self._stalled = False
+        if self._sim_lost_at is not None:
+            self._sim_lost_at = None
+            self._report_sim(mavlink2.MAV_SEVERITY_NOTICE,
+                             f"simulator back after {gap_s:.2f} s: sensors healthy")
+            return
+        now = time.monotonic()
+        if now - self._stall_text_at < STALL_TEXT_INTERVAL_S:
+            self._stalls_untold += 1
+            log.info("simulator stalled %.2f s (sensors back)", gap_s)
+            return
+        more = f", {self._stalls_untold} more before" if self._stalls_untold else ""
+        self._stall_text_at, self._stalls_untold = now, 0
+        self._report_sim(mavlink2.MAV_SEVERITY_WARNING,
+                         f"simulator stalled {gap_s:.2f} s{more}: sensors back")
 
     def _sort_sim(self, msgs: list[Any], sensors: list[Any], now: float) -> Any:
         """GPS and (flying on it) truth applied, HIL_SENSOR appended to ``sensors``; returns
@@ -435,12 +497,21 @@ class FlightController:
                 mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0,
                 mavlink2.MAV_STATE_ACTIVE, 3))  # fmt: skip
         last = self._last_sensor_wall
-        if last is None or self._sim_lost_at is not None or now - last <= SIM_LOSS_S:
+        if last is None or self._sim_lost_at is not None:
             return
-        self._sim_lost_at = now
-        self.counts["sim_losses"] += 1
-        self._report_sim(mavlink2.MAV_SEVERITY_CRITICAL,
-                         f"simulator lost: no sensors for {now - last:.2f} s, not commanding")
+        silent = now - last
+        if silent <= SIM_STALL_S:
+            return
+        ap = self.autopilot
+        if not self._stalled:  # the health bits are cleared now: the ground sees it at once
+            self._stalled = True
+            self.counts["sim_stalls"] += 1
+            ap.broadcast(ap.build(mavlink2.MAVLINK_MSG_ID_SYS_STATUS, now))
+        if silent > SIM_LOSS_S:
+            self._sim_lost_at = now
+            self.counts["sim_losses"] += 1
+            self._report_sim(mavlink2.MAV_SEVERITY_CRITICAL,
+                             f"simulator lost: no sensors for {silent:.2f} s, not commanding")
 
     def _report_sim(self, severity: int, text: str) -> None:
         log.warning(text)
@@ -504,6 +575,8 @@ class FlightController:
         ok = estimate is not None and (healthy() if healthy is not None else True)
         ap.update_vehicle(t, estimate, ok)
         sm = ap.sm
+        if self.land_at_s is not None and t >= self.land_at_s and not self._landed_at:
+            self._land_at(t)
         armed = sm.armed
         out = _NO_OUTPUT
         if armed:
@@ -529,6 +602,18 @@ class FlightController:
             set_in_air(sm.state.in_air)
         return cmd
 
+    def _land_at(self, t_s: float) -> None:
+        """``--land-at``: land at this control step if in the air (once per simulation), as
+        the offline simulation does at a scenario's ``land_at``."""
+        sm = self.autopilot.sm
+        if not sm.state.in_air:
+            return
+        self._landed_at = True
+        outcome = sm.land(self.autopilot.status())
+        log.info("--land-at %.3f s: land at t = %.3f s: %s", self.land_at_s, t_s, outcome)
+        self.autopilot.statustext(mavlink2.MAV_SEVERITY_INFO,
+                                  f"landing at t={t_s:.3f} s (land-at {self.land_at_s:g} s)")
+
     def _simulation_restarted(self, t_s: float) -> None:
         """Simulation time went back: a new simulation. Start over as after a reboot."""
         ap = self.autopilot
@@ -536,6 +621,7 @@ class FlightController:
                     ap.sim_time_s, t_s)  # fmt: skip
         self.counts["sim_restarts"] += 1
         self._truth_usec = -1
+        self._landed_at = False
         ap.sim_time_s = t_s
         ap.sm.disarm(ap.status(), force=True)
         ap.origin = ap.home = ap.home_ned = None
@@ -629,26 +715,37 @@ class FlightController:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hil-fc", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="hil-fc", description=__doc__.split("\n\n")[0])
     p.add_argument("--sim", default=DEFAULT_SIM_URL, help="simulator link (pymavlink string)")
-    p.add_argument("--baud", type=int, default=921600, help="serial baud rate of --sim")
+    p.add_argument("--baud", type=positive_int, default=921600,
+                   help="serial baud rate of --sim")
     p.add_argument(
         "--gcs", action="append", default=None, metavar="URL",
         help="ground-station link, repeatable (default: udpout:127.0.0.1:14550 and :14540)",
     )  # fmt: skip
     p.add_argument("--truth", action="store_true", help="use HIL_STATE_QUATERNION as estimate")
-    p.add_argument("--law", default=DEFAULT_LAW, help="control law factory MODULE:CALLABLE")
-    p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, help="estimator MODULE:CALLABLE")
-    p.add_argument("--duration", type=float, default=None, help="stop after this many s")
-    p.add_argument("--log-interval", type=float, default=10.0, help="counter log period (s)")
-    p.add_argument("--log-level", default="INFO")
+    p.add_argument("--law", type=factory_spec, default=DEFAULT_LAW,
+                   help="control law factory MODULE:CALLABLE (the default reads the gains file "
+                        "$SAUCER_GAINS, else ./saucer_gains.json)")
+    p.add_argument("--estimator", type=factory_spec, default=DEFAULT_ESTIMATOR,
+                   help="estimator MODULE:CALLABLE")
+    p.add_argument("--duration", type=positive_seconds, default=None,
+                   help="stop after this many s (wall clock, from when the kernels are in)")
+    p.add_argument("--land-at", type=positive_seconds, metavar="SECONDS",
+                   help="land at this simulated time, at that control step (as a scenario's "
+                        "land_at offline; hil-demo passes its --land-at)")
+    p.add_argument("--log-interval", type=positive_seconds, default=10.0,
+                   help="counter log period (s)")
+    p.add_argument("--log-level", default="INFO",
+                   choices=["DEBUG", "INFO", "WARNING", "ERROR", "debug", "info", "warning",
+                            "error"])
     p.add_argument(
-        "--signing-key", metavar="FILE",
+        "--signing-key", metavar="FILE", type=readable_file,
         help="MAVLink 2 signing on the ground links: FILE holds the 32-byte key (raw, or 64 hex "
              "digits); unsigned or badly signed commands are then refused",
     )  # fmt: skip
     p.add_argument(
-        "--gcs-sysid", type=int, action="append", metavar="ID",
+        "--gcs-sysid", type=sysid, action="append", metavar="ID",
         help="ground-station system id allowed to command, repeatable (default: any)",
     )  # fmt: skip
     add_priority_argument(p)
@@ -660,54 +757,131 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _gains_file() -> Path | None:
+    """The gains file the default law reads, if one is named or present (its content is
+    checked by controller.design.load_gains, with the kernels)."""
+    named = os.environ.get("SAUCER_GAINS")
+    path = Path(named or "saucer_gains.json")
+    return path if named or path.exists() else None
+
+
+def load_kernels(law_spec: str = DEFAULT_LAW, estimator_spec: str | None = DEFAULT_ESTIMATOR
+                 ) -> tuple[Any, Any]:
+    """Import and build what ``hil-fc`` flies with, compiling its kernels (or loading them
+    from numba's cache): the autopilot and geodesy, the control law, the estimator (None for
+    ``estimator_spec`` None: ground truth). Returns (law, estimator).
+
+    Raises
+    ------
+    KernelLoadError
+        If the law or the estimator cannot be built; the message names which and why.
+    """
+    load_flight_stack()
+    home = Home(0.0, 0.0, 0.0)
+    geodetic_to_ned(home, 0.0, 0.0, 0.0)  # the geodesy the first GPS fix needs, compiled now
+    try:
+        law = load_factory(law_spec)()
+    except Exception as exc:  # noqa: BLE001 - a plug-in may raise anything: one line, exit 2
+        raise KernelLoadError(f"control law {law_spec}: {_why(exc)}") from exc
+    estimator = None
+    if estimator_spec is not None:
+        try:
+            estimator = load_factory(estimator_spec)()
+        except ImportError as exc:
+            log.warning("estimator %s not available (%s): using ground truth", estimator_spec,
+                        exc)
+        except Exception as exc:  # noqa: BLE001
+            raise KernelLoadError(f"estimator {estimator_spec}: {_why(exc)}") from exc
+    return law, estimator
+
+
+class KernelLoadError(RuntimeError):
+    """The control law or the estimator could not be built (bad gains file, plug-in error)."""
+
+
+def _why(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    first = text[0] if text else ""
+    return f"{type(exc).__name__}: {first}" if first else type(exc).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``hil-fc``; returns the exit code."""
+    """Entry point of ``hil-fc``; returns the exit code.
+
+    Start-up as PX4's (:mod:`hil.startup`): the ground links open and heartbeat within 2 s,
+    reporting the vehicle not ready (arming refused, "Preflight Fail: ...") while the kernels
+    load in a thread; then the links are handed over to the autopilot and the simulator link
+    opens."""
     args = _parser().parse_args(argv)
     logging.basicConfig(
         level=getattr(logging, str(args.log_level).upper(), logging.INFO),
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
+    gains = _gains_file() if args.law == DEFAULT_LAW else None
     try:
+        if gains is not None:
+            check_readable(gains, "gains file")
         sched = apply_priority(args.rt_priority, "hil-fc")
-    except ValueError as exc:
-        log.error("%s", exc)
-        return 2
-    try:
-        law = load_factory(args.law)()
-    except ImportError as exc:
-        log.error("control law %s not available: %s (give --law MODULE:CALLABLE)", args.law, exc)
-        return 2
-    try:
         sim_url = listen_url(args.sim, args.bind)
         gcs_urls = [listen_url(u, args.bind) for u in args.gcs or DEFAULT_GCS_URLS]
         key = read_signing_key(args.signing_key) if args.signing_key else None
-    except (OSError, ValueError) as exc:
-        log.error("%s", exc)
+    except (OSError, ValueError, argparse.ArgumentTypeError) as exc:
+        print(f"hil-fc: {exc}", file=sys.stderr)
         return 2
-    if args.gcs_sysid and not all(1 <= s <= 255 for s in args.gcs_sysid):
-        log.error("--gcs-sysid must be 1..255")
-        return 2
-    estimator = None
-    if not args.truth:
-        try:
-            estimator = load_factory(args.estimator)()
-        except ImportError as exc:
-            log.warning("estimator %s not available (%s): using ground truth", args.estimator, exc)
+    stop = threading.Event()
+    holder: list[FlightController] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        log.info("signal %d: stopping", signum)
+        stop.set()
+        if holder:
+            holder[0].stop_event.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     try:
+        boot_links = [Link(u, source_system=1, source_component=1, name=f"gcs {u}",
+                           accept_sysid=lambda s: s != 1, timeout_s=2.0, signing_key=key)
+                      for u in gcs_urls]  # as hil.autopilot.autopilot opens them
+    except (LinkError, OSError) as exc:
+        print(f"hil-fc: cannot open a ground link: {exc}", file=sys.stderr)
+        return 2
+    cold = announce_compile("hil-fc")
+    registry = default_registry()
+    booting = BootingAutopilot(boot_links, "booting, kernels " + ("compiling" if cold
+                                                                  else "loading"),
+                               registry, args.gcs_sysid)
+    loader = KernelLoader("hil-fc", lambda: load_kernels(
+        args.law, None if args.truth else args.estimator))
+    loader.start()
+    while not loader.ready() and not stop.is_set():
+        booting.step(0.05)
+    if loader.error is not None or not loader.ready():
+        for link in boot_links:
+            link.close()
+        if loader.error is None:
+            return 0  # stopped by a signal while booting
+        exc = loader.error
+        print(f"hil-fc: {exc if isinstance(exc, KernelLoadError) else _why(exc)}",
+              file=sys.stderr)
+        return 2
+    law, estimator = loader.result
+    log.info("hil-fc: kernels in after %.1f s (%d command(s) refused while booting)",
+             loader.elapsed_s, booting.counts["commands_refused"])
+    try:  # the autopilot takes over the ground links as they are (their partners kept)
         fc = FlightController(
-            law, sim_url=sim_url, gcs_urls=gcs_urls, estimator=estimator, baud=args.baud,
+            law, sim_url=sim_url, gcs_urls=boot_links, estimator=estimator, baud=args.baud,
             log_interval_s=args.log_interval, signing_key=key, gcs_sysids=args.gcs_sysid,
+            params=registry, land_at_s=args.land_at,
         )  # fmt: skip
     except (LinkError, OSError) as exc:
-        log.error("cannot open a link: %s", exc)
+        print(f"hil-fc: cannot open the simulator link: {exc}", file=sys.stderr)
+        for link in boot_links:
+            link.close()
         return 2
-
-    def stop(signum: int, _frame: object) -> None:
-        log.info("signal %d: stopping", signum)
+    holder.append(fc)
+    if stop.is_set():
         fc.stop_event.set()
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
     settle()
     log.info("hil-fc: %s", sched)
     try:

@@ -19,12 +19,13 @@ Two pacings:
 
 from __future__ import annotations
 
-import argparse
 import logging
 import math
 import signal
 import sys
+import threading
 import time
+import tomllib
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,18 @@ from pathlib import Path
 import numpy as np
 
 from hil.link import Link, LinkError, listen_url
+from hil.process_args import (
+    OneLineParser,
+    non_negative_int,
+    positive_int,
+    positive_seconds,
+    readable_file,
+    scenario_arg,
+    writable_file,
+    write_json_atomic,
+)
 from hil.realtime import add_priority_argument, apply_priority, lockstep_spin_s, settle
+from hil.startup import KernelLoader, announce_compile
 from hil.wire import (
     HIL_GPS,
     HIL_SENSOR,
@@ -56,6 +68,13 @@ TRUTH_EVERY = 1  # HIL_STATE_QUATERNION with every HIL_SENSOR (250 Hz)
 DEFAULT_LINK = "tcpin:127.0.0.1:4560"
 SPIN_S = 0.0003  # realtime: busy-wait at least this long before each period (7 % of a core)
 MAX_SPIN_S = 0.002  # ... and at most this (half a core); bounded, so allowed under SCHED_FIFO
+
+
+def heartbeat_message() -> mavlink2.MAVLink_heartbeat_message:
+    """The simulator's HEARTBEAT (1 Hz): a generic component, no autopilot."""
+    return mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+        mavlink2.MAV_STATE_ACTIVE, 3)
 
 
 class WakeMargin:
@@ -231,9 +250,7 @@ class PlantServer:
     def _heartbeat(self, now_wall: float) -> None:
         if now_wall >= self._hb_next:
             self._hb_next = now_wall + 1.0
-            self.link.send(mavlink2.MAVLink_heartbeat_message(
-                mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                mavlink2.MAV_STATE_ACTIVE, 3))
+            self.link.send(heartbeat_message())
 
     def _take(self, msgs) -> bool:
         """Apply actuator messages; True if one answers the last sensor sample (lockstep)."""
@@ -347,21 +364,55 @@ class PlantServer:
         self._stop = True
 
 
+def load_kernels() -> None:
+    """Compile (or load from numba's cache) what ``hil-plant`` runs: a server is built for
+    each bundled scenario (its warm-up flies the physics, sensors and wind), with no link."""
+    from plant.scenario import SCENARIO_DIR
+
+    params = load_params()
+    for path in sorted(SCENARIO_DIR.glob("*.toml")):
+        PlantServer(None, load_scenario(path.stem), params)
+
+
+def _boot(link: Link, loader: KernelLoader, stop: threading.Event) -> None:
+    """While the kernels load: serve the simulator port (accept the flight controller) and
+    send HEARTBEAT at 1 Hz and to each new client at once; sensors start with the run."""
+    next_hb, connects = 0.0, link.connects
+    while not loader.ready() and not stop.is_set():
+        now = time.monotonic()
+        if now >= next_hb or link.connects != connects:
+            connects = link.connects
+            next_hb = now + 1.0
+            link.send(heartbeat_message())
+        link.poll(0.05)  # what a flight controller sends before the first sensors is not used
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="hil-plant", description=__doc__.splitlines()[0])
+    """Entry point of ``hil-plant``; returns the exit code.
+
+    Start-up as PX4's simulators (:mod:`hil.startup`): the simulator port is served and
+    HEARTBEAT sent within 2 s of the start while the kernels load in a thread; the run (and its
+    sensor stream) starts when they are in."""
+    ap = OneLineParser(prog="hil-plant", description=__doc__.splitlines()[0])
     ap.add_argument("--link", default=DEFAULT_LINK,
                     help=f"pymavlink connection string (default {DEFAULT_LINK}; a serial "
                          "device such as /dev/ttyACM0 for PX4 HITL)")
-    ap.add_argument("--baud", type=int, default=921600, help="serial baud rate")
-    ap.add_argument("--scenario", default="takeoff", help="scenario name or TOML file")
-    ap.add_argument("--params", help="vehicle parameter file (default: the paper's)")
+    ap.add_argument("--baud", type=positive_int, default=921600, help="serial baud rate")
+    ap.add_argument("--scenario", type=scenario_arg, default="takeoff",
+                    help="scenario name or TOML file")
+    ap.add_argument("--params", type=readable_file,
+                    help="vehicle parameter file (default: the paper's)")
     ap.add_argument("--realtime", action="store_true", help="pace to the wall clock")
     ap.add_argument("--no-truth", action="store_true", help="do not send HIL_STATE_QUATERNION")
-    ap.add_argument("--failsafe-timeout", type=float, default=0.3,
+    ap.add_argument("--failsafe-timeout", type=positive_seconds, default=0.3,
                     help="realtime: seconds without commands before the failsafe (default 0.3)")
-    ap.add_argument("--duration", type=float, help="stop after this many simulated seconds")
-    ap.add_argument("--stats", help="write the run's timing figures (JSON) here at exit")
-    ap.add_argument("--seed", type=int, help="sensor noise seed (default: the scenario's)")
+    ap.add_argument("--duration", type=positive_seconds,
+                    help="stop after this many simulated seconds")
+    ap.add_argument("--stats", type=writable_file,
+                    help="write the run's timing figures (JSON) here at exit, also on SIGTERM "
+                         "and SIGINT (atomically)")
+    ap.add_argument("--seed", type=non_negative_int,
+                    help="sensor noise seed, >= 0 (default: the scenario's)")
     ap.add_argument("--bind", metavar="ADDR",
                     help="address a listening --link (tcpin:, udpin:) may bind beyond loopback "
                          "(default 127.0.0.1 only; see docs/safety.md)")
@@ -373,19 +424,17 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO,
                         format="%(asctime)s hil-plant %(levelname)s %(message)s")
-    if a.failsafe_timeout <= 0 or not math.isfinite(a.failsafe_timeout):
-        print("hil-plant: --failsafe-timeout must be a positive number", file=sys.stderr)
-        return 2
     try:
         sched = apply_priority(a.rt_priority, "hil-plant")
     except ValueError as exc:
         print(f"hil-plant: {exc}", file=sys.stderr)
         return 2
+    bad_input = (ValueError, OSError, KeyError, TypeError)  # TOMLDecodeError is a ValueError
     try:
-        params = load_params(a.params)
-        scenario = load_scenario(a.scenario)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"hil-plant: {exc}", file=sys.stderr)
+        if a.params is not None:  # its syntax now; its values with the kernels (the air
+            tomllib.loads(Path(a.params).read_text())  # density needs scipy, seconds to load)
+    except bad_input as exc:
+        print(f"hil-plant: parameter file {a.params}: {_one_line(exc)}", file=sys.stderr)
         return 2
     try:
         a.link = listen_url(a.link, a.bind)
@@ -397,6 +446,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hil-plant: serial device {dev!r} does not exist (is the flight controller "
               "plugged in? for a virtual pair see docs/px4.md)", file=sys.stderr)
         return 2
+    stop = threading.Event()
+    holder: list[PlantServer] = []
+
+    def on_signal(_signum: int, _frame: object) -> None:
+        stop.set()
+        if holder:
+            holder[0].stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     try:
         link = Link(a.link, baud=a.baud, source_system=1, source_component=51,
                     name="sim-link", timeout_s=max(1.0, a.failsafe_timeout),
@@ -404,28 +463,63 @@ def main(argv: list[str] | None = None) -> int:
     except (LinkError, OSError) as exc:
         print(f"hil-plant: cannot open the simulator link {a.link!r}: {exc}", file=sys.stderr)
         return 2
-    server = PlantServer(link, scenario, params, realtime=a.realtime, truth=not a.no_truth,
-                         failsafe_timeout=a.failsafe_timeout, seed=a.seed)
-    settle()
-    signal.signal(signal.SIGTERM, server.stop)
-    signal.signal(signal.SIGINT, server.stop)
-    log.info("serving %s on %s (%s, scenario %s, %s)", "PX4 simulator API", a.link,
-             "realtime" if a.realtime else "lockstep", scenario.name, sched)
+    announce_compile("hil-plant")
+
+    def build() -> PlantServer:  # the files' values too: they need scipy, seconds to import
+        try:
+            params = load_params(a.params)
+        except bad_input as exc:
+            raise BadInputError(f"parameter file {a.params or 'default'}: {_one_line(exc)}"
+                                ) from exc
+        try:
+            scenario = load_scenario(a.scenario)
+        except bad_input as exc:
+            raise BadInputError(f"scenario {a.scenario}: {_one_line(exc)}") from exc
+        return PlantServer(link, scenario, params, realtime=a.realtime, truth=not a.no_truth,
+                           failsafe_timeout=a.failsafe_timeout, seed=a.seed)
+
+    loader = KernelLoader("hil-plant", build)
+    loader.start()
+    log.info("serving %s on %s while the kernels load", "PX4 simulator API", a.link)
+    stats = None
     try:
-        stats = server.run(a.duration)
+        _boot(link, loader, stop)
+        if isinstance(loader.error, BadInputError):
+            print(f"hil-plant: {loader.error}", file=sys.stderr)
+            return 2  # no run: no stats
+        if loader.error is not None:
+            raise loader.error
+        if not stop.is_set():
+            server = loader.result
+            holder.append(server)
+            log.info("kernels in after %.1f s: running (%s, scenario %s, %s)",
+                     loader.elapsed_s, "realtime" if a.realtime else "lockstep",
+                     server.scenario.name,
+                     sched)  # fmt: skip
+            settle()
+            stats = server.run(a.duration)
     finally:
+        if stats is None:  # stopped or failed before the run: the figures of no run
+            stats = PlantStats().summary(link)
         link.close()
+        if a.stats and not isinstance(loader.error, BadInputError):
+            write_json_atomic(a.stats, stats)
     line = (f"hil-plant: {stats['sim_time_s']:.2f} s simulated in {stats['wall_time_s']:.2f} s "
             f"(x{stats['real_time_factor']:.2f})")
     if a.realtime:
         j = stats["jitter_us"]
         line += f", jitter p50 {j['p50']:.0f} us p99 {j['p99']:.0f} us max {j['max']:.0f} us"
     print(line, file=sys.stderr)
-    if a.stats:
-        from controller.design import write_json_atomic
-
-        write_json_atomic(a.stats, stats)
     return 0
+
+
+class BadInputError(ValueError):
+    """A file or value given to hil-plant is unusable (the message says which and why)."""
+
+
+def _one_line(exc: BaseException) -> str:
+    lines = str(exc).strip().splitlines()
+    return lines[0] if lines else type(exc).__name__
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pymap3d
@@ -26,8 +27,11 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from hil.codec import codec_for  # noqa: E402
-from plant.geodesy import Home, LocalGeodetic, local_geodetic  # noqa: E402
 from plant.readings import GpsReading, ImuReading, TruthSample, fast_constructor  # noqa: E402
+
+if TYPE_CHECKING:  # plant.geodesy imports numba: kept off the import path of hil.link, so
+    # that hil-plant and hil-fc open their links before loading it (hil/startup.py)
+    from plant.geodesy import Home, LocalGeodetic
 
 _make_truth = fast_constructor(TruthSample)
 _make_imu = fast_constructor(ImuReading)
@@ -251,6 +255,8 @@ def _local(origin: Home) -> LocalGeodetic:
     # plant.geodesy.local_geodetic's cache hashes the Home at each call; the hot path has one
     # origin object, so it is compared by identity first
     if _last_local[0] is not origin:
+        from plant.geodesy import local_geodetic
+
         _last_local[:] = [origin, local_geodetic(origin)]
     return _last_local[1]
 

@@ -13,9 +13,8 @@ import os
 from pathlib import Path
 
 
-def configure_cache() -> None:
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return
+def source_hash() -> str:
+    """First 16 hex digits of the SHA-256 of every source file the compiled code reads."""
     root = Path(__file__).resolve().parent.parent
     files = sorted((root / "plant").rglob("*.py")) + [root / "controller" / "law.py",
                                                      root / "controller" / "estimator.py"]
@@ -25,8 +24,25 @@ def configure_cache() -> None:
             h.update(f.read_bytes())
         except OSError:
             continue
+    return h.hexdigest()[:16]
+
+
+def configure_cache() -> None:
+    """Point ``NUMBA_CACHE_DIR`` at the folder of the current sources (unless already set:
+    a test or a user may choose another folder)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    os.environ["NUMBA_CACHE_DIR"] = str(base / "saucer-hil" / f"numba-{h.hexdigest()[:16]}")
+    os.environ["NUMBA_CACHE_DIR"] = str(base / "saucer-hil" / f"numba-{source_hash()}")
+
+
+def cache_dir() -> Path:
+    """The folder numba keeps this process's compiled code in."""
+    configure_cache()
+    return Path(os.environ["NUMBA_CACHE_DIR"])
 
 
 configure_cache()
+
+if __name__ == "__main__":  # `python plant/_jit.py`: the cache folder (the Makefile's stamp)
+    print(cache_dir())

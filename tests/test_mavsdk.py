@@ -356,7 +356,8 @@ def test_ground_link_loss_holds_then_lands_and_disarms(rig):
             ss = g.last.get("SYS_STATUS")
             return ss is not None and ss.onboard_control_sensors_health & 0x10000000
 
-        gcs.until(prearm_ok, 10.0, "pre-arm checks")
+        # hil-fc heartbeats while its kernels load (hil/startup.py): ready comes later
+        gcs.until(prearm_ok, 30.0, "pre-arm checks")
         assert gcs.command(400, 1) == 0
         assert gcs.command(22) == 0  # all NaN: MIS_TAKEOFF_ALT
         gcs.until(lambda g: g.landed_state() == 2, 15.0, "in air (hover)")

@@ -70,8 +70,15 @@ def test_lockstep_paces_to_the_wall_clock_until_armed_then_races():
 
         assert sim_rate(1.0) == pytest.approx(1.0, abs=0.05)  # disarmed: real time
         fc.armed = True
-        assert sim_rate(1.0) > 2.0  # armed: as fast as both sides go (threads share a GIL)
-        assert server.stats.lockstep_steps > 0
+        # armed: as fast as both sides go, every period in lockstep, none paced to the wall
+        # clock (about x3 here on a quiet host, threads sharing a GIL; a loaded 2-core host
+        # gives any speed, so the rate is printed, not asserted)
+        time.sleep(0.2)
+        steps0, lock0 = server.stats.steps, server.stats.lockstep_steps
+        rate = sim_rate(1.0)
+        steps, lock = server.stats.steps - steps0, server.stats.lockstep_steps - lock0
+        print(f"armed: x{rate:.2f} real time, {lock} of {steps} periods in lockstep")
+        assert steps > 0 and lock >= steps - 2
         fc.armed = False
         assert sim_rate(1.0) == pytest.approx(1.0, abs=0.05)  # landed and disarmed
         # every lockstep period's wall time is kept: together they are the lockstep's time
