@@ -74,6 +74,7 @@ def free_tcp_port() -> int:
 def station_env() -> dict:
     env = dict(os.environ)
     env["MAVLINK20"] = "1"
+    env["RERUN_ANALYTICS"] = "0"  # and XDG_* in a temporary folder (rerun_sandbox)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env.pop("DISPLAY", None)
     env.pop("WAYLAND_DISPLAY", None)
@@ -223,7 +224,7 @@ def rrd_verify(path: Path) -> subprocess.CompletedProcess:
     from ground_station.rerun_view import rerun_cli
 
     return subprocess.run([rerun_cli(), "rrd", "verify", str(path)], capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=120, env=station_env())
 
 
 def test_station_killed_with_sigkill_leaves_a_verified_rrd_and_the_tlog(tmp_path):
