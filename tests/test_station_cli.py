@@ -183,3 +183,41 @@ def test_reference_has_a_section_for_every_command(reference):
     with pytest.raises(ValueError, match="hil-gcs mission"):
         reference.render(without, reference.cached_help)
     assert "hil-gcs mission" in reference.stale(without, reference.cached_help)
+
+
+# --- run files are whole or absent --------------------------------------------------------------
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def test_run_tables_are_written_whole_or_not_at_all(tmp_path):
+    """A writer interrupted half-way leaves the old file (or none) and no temporary file."""
+    from ground_station.export import atomic_file
+
+    class HalfRecord:
+        def write_csv(self, path):
+            Path(path).write_text("t [s],roll_deg [deg]\n0,1\n")
+            raise _Interrupted
+
+    table = tmp_path / "timeseries_h2hinf.csv"
+    with pytest.raises(_Interrupted):
+        sim_cli.write_csv_atomic(HalfRecord(), table)
+    assert list(tmp_path.iterdir()) == []
+
+    tidy = tmp_path / "timeseries.csv"
+    tidy.write_text("old\n")
+    with pytest.raises(_Interrupted), atomic_file(tidy) as fh:
+        fh.write("time,signal,value,unit\n")
+        raise _Interrupted
+    assert tidy.read_text() == "old\n" and list(tmp_path.iterdir()) == [tidy]
+    with atomic_file(tidy) as fh:
+        fh.write("new\n")
+    assert tidy.read_text() == "new\n" and list(tmp_path.iterdir()) == [tidy]
+
+    rows = [dict.fromkeys(campaign.CSV_COLUMNS, 1.0)]
+    flights = tmp_path / "flights.csv"
+    campaign.write_table(rows, flights)
+    assert campaign.read_table(flights)[0][campaign.CSV_COLUMNS[0]] == "1.0"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flights.csv", "timeseries.csv"]
