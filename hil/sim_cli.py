@@ -85,7 +85,7 @@ def plot_overview(rec, path: Path, gust_time: float | None) -> None:
     axes[2].set_ylabel("command")
     for c in ("wind_n", "wind_e", "wind_d"):
         axes[3].plot(t, rec.column(c), label=c)
-    axes[3].set_ylabel("wind (m/s)")
+    axes[3].set_ylabel("wind velocity (m/s)")
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=7)
@@ -98,8 +98,9 @@ def plot_overview(rec, path: Path, gust_time: float | None) -> None:
 
 
 def largest_gust(scenario, params, doc, kind: str, hi: float = 12.0, tol: float = 0.25) -> float:
-    """Largest northerly step gust (m/s) the design rides out without any actuator saturating
-    for more than one second, by bisection on short runs (gust 2 s after start, 10 s long)."""
+    """Largest step gust from the south (air velocity toward the north, m/s) the design rides
+    out without any actuator saturating for more than one second, by bisection on short runs
+    (gust 2 s after start, 10 s long)."""
     from controller.design import make_law
     from hil.offline import fly
 
