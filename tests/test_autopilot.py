@@ -543,8 +543,12 @@ def test_law_adapter_speaks_controller_law_style():
     law = claw.FlightControlLaw(pid, hover_throttle=0.5)
     adapter = LawAdapter(law)
     assert adapter._controller_style
-    est = Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
-    out = adapter.step(0.0, est, Target(np.array([0.0, 0.0, -3.0]), 0.0, 1.5, 0.7))
+    target = Target(np.array([0.0, 0.0, -3.0]), 0.0, 1.5, 0.7)
+    t = 0.0
+    while t < claw.COM_SPOOLUP_TIME_S + 3.0:  # past the rotor's spool-up and take-off ramp
+        out = adapter.step(t, Estimate(t, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]),
+                                       np.zeros(3)), target)  # fmt: skip
+        t += 0.004
     assert adapter.counts["errors"] == 0, "controller law call failed"
     assert len(out) == 4 and out[0] > 0.5  # below the target: more than hover throttle
     assert adapter.attitude_setpoint is not None and len(adapter.attitude_setpoint) == 3
