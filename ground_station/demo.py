@@ -247,7 +247,7 @@ def _report(out: Path, a) -> int:
     from controller.design import write_json_atomic
     from controller.metrics import attitude_summary
     from ground_station.export import load_timeseries, write_tidy_csv
-    from ground_station.report import make_report
+    from ground_station.report import make_report, setpoints_of
     from ground_station.tlog import load_series
 
     tlog = out / "flight.tlog"
@@ -257,7 +257,7 @@ def _report(out: Path, a) -> int:
     s = load_series(tlog)
     keep = (s.t >= 12.0) & (s.t < a.land_at)
     hover = attitude_summary(s.t[keep], s.roll[keep], s.pitch[keep], s.yaw[keep],
-                             gust_time=20.0, actuators=s.actuators[keep])
+                             gust_time=20.0, actuators=s.actuators[keep], **setpoints_of(s))
     summary["hover"] = hover
     summary["demo"] = {"mode": "lockstep" if a.lockstep else "realtime",
                        "scenario": a.scenario, "land_at_s": a.land_at, "takeoff_alt_m": a.alt}
@@ -285,7 +285,8 @@ def _report(out: Path, a) -> int:
     if att:
         print("  hover through the gust: " + write_json({k: att.get(k) for k in (
               "peak_roll_dev_deg",
-              "peak_pitch_dev_deg", "peak_yaw_dev_deg", "settling_time_s", "saturated")}))
+              "peak_pitch_dev_deg", "peak_yaw_dev_deg", "settling_time_to_setpoint_s",
+              "settling_time_to_final_s", "saturated")}))
     print(f"  files in {out}/:")
     for f in sorted(out.iterdir()):
         if f.suffix in (".tlog", ".rrd", ".png", ".json", ".csv"):

@@ -20,7 +20,8 @@ class ReportError(RuntimeError):
 
 
 def summarize(series: FlightSeries, *, gust_time: float) -> dict:
-    """:func:`attitude_summary` of a flight's attitude and actuators."""
+    """:func:`attitude_summary` of a flight's attitude and actuators, settled against the
+    commanded attitude (ATTITUDE_TARGET) when the log has it, and against the final value."""
     return attitude_summary(
         series.t,
         series.roll,
@@ -28,7 +29,16 @@ def summarize(series: FlightSeries, *, gust_time: float) -> dict:
         series.yaw,
         gust_time=gust_time,
         actuators=series.actuators,
+        **setpoints_of(series),
     )
+
+
+def setpoints_of(series: FlightSeries) -> dict:
+    """The ``setpoint_deg``/``setpoint_t`` arguments of :func:`attitude_summary` from the log's
+    ATTITUDE_TARGET stream (none when the log has none)."""
+    if not series.command_t.size:
+        return {}
+    return {"setpoint_deg": series.command, "setpoint_t": series.command_t}
 
 
 def _attitude_axes(ax, series: FlightSeries, axis: int, gust_time: float) -> None:

@@ -151,6 +151,11 @@ def write_csv_atomic(rec, path: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def _s(seconds: float | None) -> str:
+    """A settling time as printed: seconds after the gust, or 'never'."""
+    return "never" if seconds is None else f"{seconds:.2f} s after the gust"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["campaign"]:
@@ -262,8 +267,11 @@ def main(argv: list[str] | None = None) -> int:
     for rec in records:
         s = rec.summary
         print(f"{rec.controller:>7}: peak dev roll {s['peak_roll_dev_deg']:.2f} pitch "
-              f"{s['peak_pitch_dev_deg']:.2f} yaw {s['peak_yaw_dev_deg']:.2f} deg, settling "
-              f"{s['settling_time_s']} s, saturated {s['saturated']}, diverged {s['diverged']}"
+              f"{s['peak_pitch_dev_deg']:.2f} yaw {s['peak_yaw_dev_deg']:.2f} deg, settled "
+              f"to the setpoint {_s(s['settling_time_to_setpoint_s'])}, to the final attitude "
+              f"{_s(s['settling_time_to_final_s'])}, position back within "
+              f"{s['position_band_m']} m {_s(s['position_return_time_s'])}, saturated "
+              f"{s['saturated']}, diverged {s['diverged']}"
               + (f", largest gust {s['largest_gust_ridden_mps']:.2f} m/s"
                  if "largest_gust_ridden_mps" in s else ""))
     print(f"wrote {out}/summary.json, timeseries_*.csv, attitude.png, overview_*.png")

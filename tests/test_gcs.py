@@ -417,11 +417,18 @@ def test_report_pngs_and_summary_equal_attitude_summary(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     series = load_series(tlog)
     assert series.time_base == "boot" and series.t[0] == 0.0
+    # settled against the commanded attitude (ATTITUDE_TARGET), and against the final value
+    assert series.command_t.size > 0
     expected = attitude_summary(
         series.t, series.roll, series.pitch, series.yaw,
         gust_time=20.0, actuators=series.actuators,
+        setpoint_deg=series.command, setpoint_t=series.command_t,
     )  # fmt: skip
     assert summary["attitude"] == expected
+    assert expected["settling_reference"] == "setpoint"
+    assert expected["settling_time_to_final_s"] == attitude_summary(
+        series.t, series.roll, series.pitch, series.yaw, gust_time=20.0,
+    )["settling_time_to_final_s"]
     assert expected["peak_roll_dev_deg"] == pytest.approx(4.0, abs=1e-4)
     assert expected["peak_yaw_dev_deg"] == pytest.approx(1.5, abs=1e-4)
     assert expected["saturated"] is True
