@@ -107,3 +107,39 @@ def test_infeasible_gamma_is_reported(design):
                       Dzu_inf=g["Dzu_inf"], Bw_h2=g["Bw_h2"], Cz_h2=g["Cz_h2"],
                       Dzu_h2=g["Dzu_h2"], gamma_inf=0.5 * design.riccati_hinf_optimum)
     json.dumps(gains_document(design, PARAMS))  # the document is JSON-ready
+
+
+def test_box_check_measures_true_norms_beside_the_lmi_bounds(design):
+    g = gains_document(design, PARAMS)["guarantee"]
+    assert g["n_grid"] == 27 and g["n_random"] == 8
+    assert len(g["points"]) == 35
+    # the grid holds the corners, so its worst is at least the worst vertex's (same models)
+    assert g["true_hinf_worst_grid"] >= g["true_hinf_worst_vertex"] * (1 - 1e-6)
+    assert g["true_hinf_worst_grid"] <= g["lmi_gamma_inf"]
+    assert g["true_h2_worst_grid"] <= g["lmi_gamma2"]
+    assert g["bounds_hold_on_the_box"]
+    assert g["full_loop_worst_max_real_pole"] < 0
+    assert 0 < g["worst_att_deg_per_mps_step_gust"] < 1.0
+    assert 0 < g["worst_vane_deg_per_mps_step_gust"] < 5.0
+    assert len(design.vertex_physical) == 8
+    json.dumps(g)
+
+
+def test_full_loop_check_sees_the_translational_modes(design):
+    from controller.design import _full_loop
+
+    a, e, vanes = _full_loop(design.nominal, design.K)
+    assert a.shape == (16, 16) and e.shape == (16, 3) and vanes.shape == (3, 16)
+    # without feedback the hover's pendulum pair (u, v coupled to attitude) is unstable
+    assert full_loop_max_real(design.nominal, np.zeros((3, 9))) > 0.1
+    assert full_loop_max_real(design.nominal, design.K) < 0
+
+
+def test_step_gust_response_is_linear_in_the_gust(design):
+    from controller.design import step_gust_response
+
+    r = step_gust_response(design.nominal, design.K, PARAMS)
+    assert r["axis"] in ("north", "east", "down")
+    # a twice finer time grid moves the peak by under 2 %
+    r2 = step_gust_response(design.nominal, design.K, PARAMS, dt=0.005)
+    assert r2["att_deg_per_mps"] == pytest.approx(r["att_deg_per_mps"], rel=0.02)
