@@ -346,11 +346,12 @@ def test_plant_silent_or_killed_fc_notices_stops_reports_and_recovers(tmp_path, 
     print(f"plant silent: FC reported it after {detect:.3f} s; killed: {detect_kill:.3f} s; "
           f"FC sent {sent1 - sent0} frames to the silent plant in 1 s; recovery reported "
           f"{(back or math.inf) - resumed:.3f} s after the plant resumed")
-    # reported after PX4's sensor timeout (SIM_LOSS_S, 0.3 s; the health bits are cleared after
+    # reported after PX4's sensor timeout (SIM_LOSS_S, 0.3 s, from the last sample, which can
+    # precede the stop by a few periods on a loaded host; the health bits are cleared after
     # SIM_STALL_S); 80 ms more for the ground link, both sides' polling and the scheduling
     # stalls of a loaded 2-core CI machine (20 ms ones are seen here)
-    assert SIM_LOSS_S <= detect < SIM_LOSS_S + 0.08, detect
-    assert SIM_LOSS_S <= detect_kill < SIM_LOSS_S + 0.08, detect_kill
+    assert SIM_LOSS_S - 0.05 < detect < SIM_LOSS_S + 0.08, detect
+    assert SIM_LOSS_S - 0.05 < detect_kill < SIM_LOSS_S + 0.08, detect_kill
     assert sent1 - sent0 <= 2, "the FC kept commanding a silent plant (1 Hz heartbeat only)"
     assert unhealthy is False, "SYS_STATUS still reported the gyro healthy"
     assert back is not None and healthy is True

@@ -377,7 +377,7 @@ def test_ground_link_loss_holds_then_lands_and_disarms(rig):
 @pytest.mark.timeout(60)
 def test_fc_reconnects_to_a_restarted_plant_and_answers_refused_samples(rig):
     plant, gcs_port, proc = rig
-    end = time.monotonic() + 10
+    end = time.monotonic() + 30  # hil-fc connects once its kernels are in (hil/startup.py)
     while plant.replies < 50 and time.monotonic() < end:
         time.sleep(0.05)
     assert plant.replies >= 50, "no lockstep replies"
