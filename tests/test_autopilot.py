@@ -726,3 +726,27 @@ def test_long_statustext_is_chunked_as_px4_does():
     assert tm.statustexts(M.MAV_SEVERITY_INFO, "short")[0].id == 0
     for c in chunks + exact:
         c.pack(M.MAVLink(None, 1, 1))
+
+
+def test_do_change_speed_sets_the_speed_of_the_mission_being_flown(station):
+    """DO_CHANGE_SPEED (178) as a command, as MAVSDK's set_current_speed sends it: the speed
+    of the mission in flight, by its item's rules; DENIED where nothing cruises."""
+    ap, _ = station
+    change = M.MAV_CMD_DO_CHANGE_SPEED
+
+    def send(*params):
+        return ap.mission.command(ap.status(), command(change, *params)) or pytest.fail("none")
+
+    assert send(1, 2.0).result == DENIED  # on the ground: no mission flown
+    ap.sm.arm(at(0.0))
+    ap.sm.takeoff(at(0.1), 3.0)
+    ap.sm.update(at(2.0, alt=3.0))
+    assert ap.sm.start_mission(at(2.1, alt=3.0)).accepted
+    assert ap.sm.state is FlightState.MISSION
+    assert send(1, 2.0).result == ACCEPTED and ap.mission.executor.speed == 2.0
+    assert send(0, -1.0).result == ACCEPTED and ap.mission.executor.speed == 2.0  # no change
+    assert send(1, 10.0).result == ACCEPTED and ap.mission.executor.speed == 3.0  # law limit
+    assert send(1, -2.0).result == ACCEPTED and ap.mission.executor.speed == 2.5  # default
+    assert send(2, 1.0).result == DENIED  # climb speed: not a horizontal speed
+    assert send(1, -5.0).result == DENIED and send(1, 50.0).result == DENIED
+    assert ap.mission.executor.speed == 2.5

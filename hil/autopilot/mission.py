@@ -21,7 +21,9 @@ MISSION_SET_CURRENT         MISSION_CURRENT (an invalid seq: STATUSTEXT, current
 MISSION_CURRENT goes to every ground station at 1 Hz and at each change; MISSION_ITEM_REACHED
 when an item is done. Commands (COMMAND_ACK by the autopilot): DO_SET_MODE AUTO.MISSION (176,
 param1 bit 1, param2 4, param3 4) and MISSION_START (300) start or resume the mission;
-DO_SET_MISSION_CURRENT (224) sets the current item. Pausing is PX4's Hold (AUTO.LOITER, handled
+DO_SET_MISSION_CURRENT (224) sets the current item; DO_CHANGE_SPEED (178, MAVSDK's
+set_current_speed) the speed of the mission being flown, by its item's rules (DENIED outside a
+mission: nothing else cruises here). Pausing is PX4's Hold (AUTO.LOITER, handled
 by the state machine).
 
 Items and the MISSION_ACK result of a refusal (``Refusal``):
@@ -377,6 +379,19 @@ class MissionExecutor:
         self._land_seq: int | None = None
         self._t: float | None = None
 
+    def change_speed(self, v: float, source: str) -> None:
+        """DO_CHANGE_SPEED's param2 (m/s; -2 the default, -1 or NaN no change), from
+        ``source`` (an item or the command): above ``FLOWN_SPEED_MAX_M_S`` it is flown at that,
+        with a STATUSTEXT saying so."""
+        if v == -2.0:
+            self.speed = DEFAULT_SPEED_M_S
+        elif math.isfinite(v) and v > 0.0:
+            self.speed = min(FLOWN_SPEED_MAX_M_S, v)
+            if v > FLOWN_SPEED_MAX_M_S:
+                text = f"speed {v:g} m/s flown at {self.speed:g} m/s (law limit)"
+                log.warning("%s: %s", source, text)
+                self._on_text(text)
+
     def _param(self, name: str, default: float) -> float:
         """PX4's parameter ``name`` from the state machine's registry (``default`` without)."""
         try:
@@ -525,15 +540,7 @@ class MissionExecutor:
                 return
             item = self.items[self.current]
             if item.command == M.MAV_CMD_DO_CHANGE_SPEED:
-                v = item.param2
-                if v == -2.0:
-                    self.speed = DEFAULT_SPEED_M_S
-                elif math.isfinite(v) and v > 0.0:
-                    self.speed = min(FLOWN_SPEED_MAX_M_S, v)
-                    if v > FLOWN_SPEED_MAX_M_S:
-                        text = f"speed {v:g} m/s flown at {self.speed:g} m/s (law limit)"
-                        log.warning("mission item %d: %s", self.current, text)
-                        self._on_text(text)
+                self.change_speed(item.param2, f"mission item {self.current}")
                 self._complete(self.current, status)
                 if self.phase is not _PH_IDLE:
                     return
@@ -914,7 +921,24 @@ class MissionManager:
             if not self.executor.set_current(target):
                 return CommandReply(M.MAV_RESULT_DENIED, f"no mission item {int(seq)}")
             return CommandReply(M.MAV_RESULT_ACCEPTED, after=[self.mission_current()])
+        if cmd == M.MAV_CMD_DO_CHANGE_SPEED:  # (MAVSDK's set_current_speed)
+            return self._change_speed(p[0], p[1])
         return None
+
+    def _change_speed(self, speed_type: float, v: float) -> CommandReply:
+        """DO_CHANGE_SPEED as a command: the horizontal speed of the mission being flown, by
+        the rules of its item (``check_item``). PX4 changes the cruise speed of whichever mode
+        cruises; here only a mission does, so anywhere else the command is DENIED."""
+        if speed_type not in (0.0, 1.0):
+            return CommandReply(M.MAV_RESULT_DENIED,
+                                f"speed type {speed_type:g}: 0 (air) or 1 (ground) only")
+        if not (math.isnan(v) or v in (-1.0, -2.0) or 0.0 < v <= MAX_SPEED_M_S):
+            return CommandReply(M.MAV_RESULT_DENIED,
+                                f"speed {v:g} m/s: -1, -2 or 0 < v <= {MAX_SPEED_M_S:.1f}")
+        if not self.host.sm.mission or self.host.sm.state is not FlightState.MISSION:
+            return CommandReply(M.MAV_RESULT_DENIED, "speed change: no mission being flown")
+        self.executor.change_speed(v, "DO_CHANGE_SPEED")
+        return CommandReply(M.MAV_RESULT_ACCEPTED, f"mission speed {self.executor.speed:g} m/s")
 
     def _start(self, status: Status) -> CommandReply:
         if not self.items:
