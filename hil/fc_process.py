@@ -736,9 +736,8 @@ def _parser() -> argparse.ArgumentParser:
                         "land_at offline; hil-demo passes its --land-at)")
     p.add_argument("--log-interval", type=positive_seconds, default=10.0,
                    help="counter log period (s)")
-    p.add_argument("--log-level", default="INFO",
-                   choices=["DEBUG", "INFO", "WARNING", "ERROR", "debug", "info", "warning",
-                            "error"])
+    p.add_argument("--log-level", default="INFO", type=str.upper,
+                   choices=["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"])
     p.add_argument(
         "--signing-key", metavar="FILE", type=readable_file,
         help="MAVLink 2 signing on the ground links: FILE holds the 32-byte key (raw, or 64 hex "
