@@ -309,6 +309,7 @@ class Link:
         self._signing_state: Path | None = None
         self._signing_dirty = False
         self._signing_saved_at = -math.inf
+        self._signing_save_failed = False
         if signing_key is not None:
             if signing_state is None and getattr(signing_key, "path", None):
                 signing_state = _state_path(signing_key.path, self.url)
@@ -395,8 +396,16 @@ class Link:
                 json.dump(doc, fh)
             os.replace(tmp, path)
         except OSError as exc:
-            log.error("%s: cannot write the signing state %s: %s", self.name, path, exc)
+            # logged once; tried again every _SIGNING_SAVE_S (a folder made writable later)
+            (log.debug if self._signing_save_failed else log.error)(
+                "%s: cannot write the signing state %s: %s (frames taken meanwhile could be "
+                "replayed after a restart)", self.name, path, exc)
+            self._signing_save_failed = True
+            self._signing_saved_at = time.monotonic()
             return
+        if self._signing_save_failed:
+            log.warning("%s: signing state %s written again", self.name, path)
+            self._signing_save_failed = False
         self._signing_dirty = False
         self._signing_saved_at = time.monotonic()
 

@@ -600,3 +600,22 @@ def test_signing_state_survives_a_restart_so_a_captured_frame_is_refused(tmp_pat
             assert link.counters()["drop_bad_signature"] == 1
     finally:
         tx.close()
+
+
+def test_an_unwritable_signing_state_is_logged_once_and_never_raises(tmp_path, caplog):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    port = free_port(socket.SOCK_DGRAM)
+    key = bytes(range(32))
+    link = Link(f"udpin:127.0.0.1:{port}", name="fc", signing_key=key,
+                signing_state=ro / "missing-folder" / "state.json")
+    try:
+        for _ in range(3):
+            link._signing_dirty = True
+            link._signing_saved_at = -math.inf
+            link.poll(0.0)
+    finally:
+        link.close()
+    errors = [r for r in caplog.records if "cannot write the signing state" in r.message
+              and r.levelname == "ERROR"]
+    assert len(errors) == 1
