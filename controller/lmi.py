@@ -480,7 +480,6 @@ def minimal_level(build: Callable[[], tuple[LmiProblem, Affine]]) -> float | Non
 # --------------------------------------------------------------------------------------------
 
 COMMON, VERTEX = "common", "vertex"
-SYMMETRIC_SLACK = True
 
 
 @dataclass
@@ -488,10 +487,11 @@ class Design:
     """The variables of a state-feedback design: the gain's pair (Y, W), K = W Y^-1.
 
     ``lyapunov="common"``: Y = X, one symmetric Lyapunov matrix for every vertex and every
-    objective (the paper's eq. 30).  ``lyapunov="vertex"``: Y = G, a full slack matrix shared
-    by all constraints, and each constraint at each vertex gets its own Lyapunov matrix X_i,
+    objective (the paper's eq. 30).  ``lyapunov="vertex"``: Y = G, a symmetric slack G > 0
+    shared by all constraints (the pole region and gain bound use it as their Lyapunov
+    matrix), and each performance constraint at each vertex gets its own Lyapunov matrix X_i,
     tied to G only through the extended ("dilated") LMIs of `lyapunov_lmi` with slack scale
-    `slack` (s).
+    `slack` (s) and the re-centring matrices `recentre`.
     """
 
     prob: LmiProblem
@@ -605,11 +605,8 @@ def new_design(vertices: list[Vertex], lyapunov: str, slack: float,
         Y = prob.sym(n, "X")
         prob.strictly_negative("X > 0", -Y)
     else:
-        if SYMMETRIC_SLACK:
-            Y = prob.sym(n, "G")
-            prob.strictly_negative("G > 0", -Y)
-        else:
-            Y = prob.full(n, n, "G")
+        Y = prob.sym(n, "G")  # symmetric, so that it is a Lyapunov matrix for the region
+        prob.strictly_negative("G > 0", -Y)
     W = prob.full(m, n, "W")
     tx, su = scaling if scaling is not None else (None, None)
     return Design(prob, lyapunov, slack, n, m, Y, W, dict(recentre or {}), tx, su)
