@@ -198,6 +198,7 @@ def test_cold_start_heartbeats_at_once_refuses_arming_until_ready(tmp_path, pape
     heartbeats = watcher.of("HEARTBEAT")
     assert heartbeats, "hil-fc sent no HEARTBEAT"
     t_first = heartbeats[0][0] - (t_fc0 - t0)
+    print(f"hil-fc heartbeat {t_first:.2f} s after its start")
     assert t_first <= budget, (t_first, floor)
     # the one line each prints while compiling for a first run
     for name, out in (("hil-plant", plant_out), ("hil-fc", fc_out)):
