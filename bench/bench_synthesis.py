@@ -263,7 +263,9 @@ def saucer_design(small: bool = False, vertex_box: bool = False) -> dict[str, fl
     free = hinf_state_feedback(g["A"], g["Bw_inf"], g["B2"], g["Cz_inf"], None, g["Dzu_inf"])
     res["saucer_lmi_hinf_optimum_unconstrained"] = free.gamma_inf_bound
     res["saucer_lmi_vs_riccati_gap_pct"] = 100.0 * (free.gamma_inf_bound / ric - 1.0)
+    cpu0 = time.process_time()
     nominal = design_attitude(params, w, robust=False, check_box=False)
+    res["saucer_nominal_cpu_s"] = time.process_time() - cpu0
     res["saucer_mixed_nominal_solve_s"] = nominal.result.solve_time
     res["saucer_nominal_synthesis_s"] = nominal.times["synthesis_s"]
     res["saucer_mixed_nominal_status"] = nominal.result.status
@@ -271,7 +273,9 @@ def saucer_design(small: bool = False, vertex_box: bool = False) -> dict[str, fl
     res["saucer_mixed_nominal_gap_to_riccati_pct"] = 100.0 * (nominal.gamma_inf / ric - 1.0)
     if small:
         return res
+    cpu0 = time.process_time()
     robust = design_attitude(params, w, robust=True)
+    res["saucer_robust_cpu_s"] = time.process_time() - cpu0
     r, box = robust.result, robust.box
     res.update({
         "saucer_robust_total_s": robust.total_time,
@@ -371,8 +375,8 @@ def main(argv: list[str] | None = None) -> int:
           f"({fig['saucer_lmi_vs_riccati_gap_pct']:+.4f} %)")
     print(f"  mixed, nominal plant : {_target(fig['saucer_mixed_nominal_solve_s'], 0.3)} "
           f"({fig['saucer_mixed_nominal_status']}), H-inf optimum and mixed "
-          f"{fig['saucer_nominal_synthesis_s']:.3f} s, gamma_inf "
-          f"{fig['saucer_mixed_nominal_gamma_inf']:.4g}")
+          f"{fig['saucer_nominal_synthesis_s']:.3f} s (CPU {fig['saucer_nominal_cpu_s']:.3f} s "
+          f"for the whole nominal design), gamma_inf {fig['saucer_mixed_nominal_gamma_inf']:.4g}")
     if "saucer_robust_total_s" in fig:
         print(f"  shipped 8-vertex design, whole: {_target(fig['saucer_robust_total_s'], 1.5)}"
               f" = models {fig['saucer_robust_models_s']:.3f} s + H-inf optimum "
@@ -380,7 +384,8 @@ def main(argv: list[str] | None = None) -> int:
               f"({fig['saucer_robust_hinf_optimum_status']}) + mixed "
               f"{fig['saucer_mixed_robust_solve_s']:.3f} s ({fig['saucer_mixed_robust_status']}"
               f", {fig['saucer_mixed_robust_iterations']} iterations) + box check "
-              f"{fig['saucer_robust_box_check_s']:.3f} s")
+              f"{fig['saucer_robust_box_check_s']:.3f} s; CPU time of the process "
+              f"{fig['saucer_robust_cpu_s']:.3f} s (what it takes with a core to itself)")
         print(f"  conditioning: cond(X) {fig['saucer_cond_X_scaled']:.3g} scaled, "
               f"{fig['saucer_cond_X_unscaled']:.3g} in the design units")
         print(f"  guarantee: H-inf optimum of the box {fig['saucer_lmi_hinf_optimum_box']:.4f}, "

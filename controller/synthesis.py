@@ -140,10 +140,10 @@ class SynthesisResult:
     solver : str
         Name of the conic solver.
     status : str
-        cvxpy status of the solve (``"optimal"`` or ``"optimal_inaccurate"``; the a-posteriori
-        checks passed in either case).
+        Clarabel's status in cvxpy's names (``"optimal"`` or ``"optimal_inaccurate"``; the
+        a-posteriori checks passed in either case).
     solve_time : float
-        Wall-clock time of the solve including cvxpy's compilation (s).
+        Wall-clock time of the whole design, assembly, solves and checks included (s).
     solver_time : float
         Time spent in the conic solver itself, as reported by it (s).
     gamma_inf_lmi_optimum : float or None
