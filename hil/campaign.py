@@ -8,13 +8,13 @@ criteria and the designs to compare. Every design flies every sample.
 
 The engine flies a chunk of samples with every design together: the plant state and parameters
 of all vehicles in a :class:`plant.sim.BatchSimulator`, stepped at 1 kHz by the plant's own RK4
-(``plant.vehicle.rk4_inplace``, the four physics steps of a control period in one parallel call
-with a new wind at each step: :func:`rk4_batch_wind_sequence`), the law of each design with
+(the four physics steps of a control period in one parallel call with a new wind at each step:
+:meth:`plant.sim.BatchSimulator.step_winds`), the law of each design with
 :meth:`controller.law.FlightControlLaw.update_batch` at 250 Hz, the wind of every flight computed
-per physics step by one compiled kernel (:class:`BatchWind`). Each flight of a chunk is the
+per physics step by :class:`plant.wind.BatchWind`. Each flight of a chunk is the
 very computation ``hil-sim`` does for its scenario alone (:func:`hil.offline.fly`): the same
-initial state, the same wind at every physics step (the step gust and the Dryden filter of
-:mod:`plant.wind` replicated bit for bit, interpolation included), the same truth noise
+initial state, the same wind at every physics step (the batched wind gives the scalar wind
+objects' floats bit for bit, interpolation included), the same truth noise
 (:mod:`plant.truth_noise`), the same compiled RK4 and law kernel and the same figures
 (:func:`hil.offline.summarize`). So a worst flight, written out as a scenario file, reruns alone
 with ``hil-sim --scenario FILE`` to the same numbers, and a chunk's results do not depend on
@@ -42,12 +42,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
 
 import plant
-from plant.frames import quat_to_dcm
-from plant.state import N_STATE
-from plant.vehicle import N_DIAG, rk4_inplace
+from plant.vehicle import vel_ned_batch
+from plant.wind import BatchWind
 
 CAMPAIGN_DIR = Path(plant.__file__).resolve().parent / "campaigns"
 CONTROL_HZ = 250
@@ -359,209 +357,6 @@ def scenario_toml(doc: dict[str, Any], header: str = "") -> str:
     return "\n".join(lines).lstrip("\n") + "\n"
 
 
-# ----------------------------------------------------------------------------------- the winds
-
-@njit(cache=True, error_model="numpy")
-def _dryden_row(c, cs, sn, x, y, i):
-    """Dryden output y[i] (NED) of flight i's filter state x[i], as DrydenWind._output."""
-    u = c[i, 0] * x[i, 0]
-    v = c[i, 1] * x[i, 1] + c[i, 2] * x[i, 2]
-    w = c[i, 3] * x[i, 3] + c[i, 4] * x[i, 4]
-    y[i, 0] = u * cs[i] - v * sn[i]
-    y[i, 1] = u * sn[i] + v * cs[i]
-    y[i, 2] = w
-
-
-@njit(cache=True, error_model="numpy")
-def _dryden_output(c, cs, sn, x, y):
-    """Dryden outputs y (N, 3) NED of filter states x (N, 5)."""
-    for i in range(x.shape[0]):
-        _dryden_row(c, cs, sn, x, y, i)
-
-
-@njit(cache=True, error_model="numpy")
-def _wind_kernel(k0, m, dt, dt_f, t_start, t_end, gust, base, ad, g, c, cs, sn, x, x1, y0, y1,
-                 kf, noise, noise_i, out):
-    """Wind (m/s NED) of N flights at physics steps k0 .. k0+m-1 (t = k dt) into out (m, N, 3).
-
-    Per flight a StepGust plus a DrydenWind, summed as plant.wind.Composite does, each
-    computed with the very operations of its class (filter step, linear interpolation between
-    filter steps, stationary start). All flights' filters step together; ``noise`` (N, B, 5)
-    holds each flight's current block of white noise, ``noise_i[0]`` the next row. Returns the
-    number of steps done: fewer than ``m`` when the block is used up (refill, call again).
-    """
-    nv = x.shape[0]
-    nb = noise.shape[1]
-    for j in range(m):
-        t = (k0 + j) * dt
-        s = t / dt_f
-        k = math.floor(s + 1e-9)
-        while kf[0] < k:
-            if noise_i[0] >= nb:
-                return j
-            r = noise_i[0]
-            for i in range(nv):
-                for a in range(5):
-                    x[i, a] = x1[i, a]
-                for a in range(3):
-                    y0[i, a] = y1[i, a]
-                n0 = noise[i, r, 0]
-                n1 = noise[i, r, 1]
-                n2 = noise[i, r, 2]
-                n3 = noise[i, r, 3]
-                n4 = noise[i, r, 4]
-                a_ = ad[i]
-                g_ = g[i]
-                x1[i, 0] = a_[0, 0] * x[i, 0] + g_[0, 0] * n0
-                x1[i, 1] = (a_[1, 1] * x[i, 1] + a_[1, 2] * x[i, 2] + g_[1, 1] * n1
-                            + g_[1, 2] * n2)
-                x1[i, 2] = (a_[2, 1] * x[i, 1] + a_[2, 2] * x[i, 2] + g_[2, 1] * n1
-                            + g_[2, 2] * n2)
-                x1[i, 3] = (a_[3, 3] * x[i, 3] + a_[3, 4] * x[i, 4] + g_[3, 3] * n3
-                            + g_[3, 4] * n4)
-                x1[i, 4] = (a_[4, 3] * x[i, 3] + a_[4, 4] * x[i, 4] + g_[4, 3] * n3
-                            + g_[4, 4] * n4)
-                _dryden_row(c, cs, sn, x1, y1, i)
-            noise_i[0] += 1
-            kf[0] += 1
-        f = min(max(s - k, 0.0), 1.0)
-        for i in range(nv):
-            gusting = t_start[i] <= t and t < t_end[i]
-            for a in range(3):
-                ga = gust[i, a] if gusting else base[i, a]
-                out[j, i, a] = (0.0 + ga) + (y0[i, a] + f * (y1[i, a] - y0[i, a]))
-    return m
-
-
-class BatchWind:
-    """The winds of N campaign flights, physics step by physics step.
-
-    Each flight's wind is ``wind_from_config(scenario.wind)``: a :class:`plant.wind.StepGust`
-    optionally followed by a :class:`plant.wind.DrydenWind`. :meth:`block` returns exactly what
-    ``Simulator`` would read from that object before each physics step (the wind is a pure
-    function of the seed and t), for all flights at once.
-
-    The Dryden filters' matrices are taken from each flight's own ``DrydenWind`` object, so the
-    discretisation is the class's; the filter recursion, its seeded noise stream (one
-    ``standard_normal(5)`` for the stationary start, then blocks of
-    ``plant.wind._NOISE_BLOCK`` rows) and the interpolation are replicated in
-    :func:`_wind_kernel`. ``tests/test_campaign.py`` holds the two equal bit for bit.
-    """
-
-    def __init__(self, winds: list, dt: float) -> None:
-        from plant.wind import _NOISE_BLOCK, Composite, DrydenWind, StepGust
-
-        n = len(winds)
-        self.dt = float(dt)
-        self.t_start = np.full(n, np.inf)
-        self.t_end = np.full(n, np.inf)
-        self.gust = np.zeros((n, 3))
-        self.base = np.zeros((n, 3))
-        self.ad = np.zeros((n, 5, 5))
-        self.g = np.zeros((n, 5, 5))
-        self.c = np.zeros((n, 5))
-        self.cs = np.ones(n)
-        self.sn = np.zeros(n)
-        self._rngs: list[np.random.Generator | None] = []
-        x0 = np.zeros((n, 5))
-        dts = set()
-        for i, w in enumerate(winds):
-            parts = list(w.winds) if isinstance(w, Composite) else [w]
-            if not parts or not isinstance(parts[0], StepGust) or len(parts) > 2 or (
-                    len(parts) == 2 and not isinstance(parts[1], DrydenWind)):
-                raise ValueError(f"flight {i}: campaign winds are a step gust plus an optional "
-                                 f"Dryden turbulence, got {w!r}")
-            st = parts[0]
-            self.t_start[i] = st.t_start
-            self.t_end[i] = st._t_end
-            self.gust[i] = st.vel_ned
-            self.base[i] = st.base
-            if len(parts) == 2:
-                d = parts[1]
-                dts.add(d.dt)
-                self.ad[i] = np.array(d._ad)
-                self.g[i] = np.array(d._g)
-                self.c[i] = np.array(d._c)
-                self.cs[i], self.sn[i] = d._cos, d._sin
-                rng = np.random.default_rng(d.seed)
-                x0[i] = d._p0 @ rng.standard_normal(5)
-                self._rngs.append(rng)
-            else:
-                self._rngs.append(None)
-        if len(dts) > 1:
-            raise ValueError(f"Dryden filter steps differ between flights: {sorted(dts)}")
-        self.dt_f = dts.pop() if dts else self.dt
-        self._block_rows = _NOISE_BLOCK
-        # state before the first filter step: advancing once gives DrydenWind.reset()'s state
-        self.x = np.zeros((n, 5))
-        self.x1 = x0
-        self.y0 = np.zeros((n, 3))
-        self.y1 = np.zeros((n, 3))
-        _dryden_output(self.c, self.cs, self.sn, self.x1, self.y1)
-        self.kf = np.array([-1], dtype=np.int64)
-        self.noise = np.zeros((n, 0, 5))
-        self.noise_i = np.zeros(1, dtype=np.int64)
-        self.k = 0  # next physics step
-
-    def _refill(self) -> None:
-        n = len(self._rngs)
-        block = np.zeros((n, self._block_rows, 5))
-        for i, rng in enumerate(self._rngs):
-            if rng is not None:
-                block[i] = rng.standard_normal((self._block_rows, 5))
-        self.noise = block
-        self.noise_i[0] = 0
-
-    def block(self, m: int) -> np.ndarray:
-        """Winds (m, N, 3) NED (m/s) of the next ``m`` physics steps."""
-        out = np.empty((m, len(self._rngs), 3))
-        done = 0
-        while done < m:
-            done += _wind_kernel(self.k + done, m - done, self.dt, self.dt_f, self.t_start,
-                                 self.t_end, self.gust, self.base, self.ad, self.g, self.c,
-                                 self.cs, self.sn, self.x, self.x1, self.y0, self.y1, self.kf,
-                                 self.noise, self.noise_i, out[done:])
-            if done < m:
-                self._refill()
-        self.k += m
-        return out
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def rk4_batch_wind_sequence(xs, us, winds, ps, dt):
-    """Advance vehicle ``i`` (state ``xs[i]``, inputs ``us[i]`` held, parameters ``ps[i]``) by
-    ``m`` RK4 steps of ``dt`` (s), the wind ``winds[j, i]`` (m/s NED) over step ``j``.
-
-    What :meth:`plant.sim.BatchSimulator.step` does with ``n=1`` called ``m`` times with a new
-    wind each time (the same ``plant.vehicle.rk4_inplace`` per vehicle and step, as
-    ``plant.sim.Simulator`` steps one vehicle), in one parallel region instead of ``m``.
-    """
-    nv = xs.shape[0]
-    m = winds.shape[0]
-    for i in prange(nv):
-        work = np.empty((6, N_STATE + N_DIAG))
-        for j in range(m):
-            rk4_inplace(xs[i], us[i], winds[j, i], ps[i], dt, 1, work)
-
-
-@njit(cache=True, error_model="numpy")
-def _dcm_batch(quat, out):
-    """Rotation matrices body->NED (N, 3, 3) of quaternions (N, 4), by plant.frames'."""
-    for i in range(quat.shape[0]):
-        r = quat_to_dcm(quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3])
-        for j in range(9):
-            out[i, j // 3, j % 3] = r[j]
-
-
-def vel_ned_batch(x: np.ndarray) -> np.ndarray:
-    """NED velocities (N, 3) of plant states (N, 17), computed as
-    ``controller.law.Estimate.from_state`` does for one (``dcm(q) @ v``)."""
-    r = np.empty((x.shape[0], 3, 3))
-    _dcm_batch(np.ascontiguousarray(x[:, 6:10]), r)
-    v = np.ascontiguousarray(x[:, 3:6])
-    return (r @ v[:, :, None])[:, :, 0]
-
-
 # ----------------------------------------------------------------------------------- the engine
 
 @dataclass
@@ -677,7 +472,6 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
     u = np.empty((nv, 4))
     wind_block = np.empty((0, nv, 3))
     wb_i = 0
-    steps = 0
     for k in range(n):
         x = bs.x
         p_, v_, q_, w_ = x[:, 0:3], vel_ned_batch(x), x[:, 6:10], x[:, 10:13]
@@ -696,14 +490,12 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
         wb_i += sub
         if not np.isfinite(u).all():
             raise FloatingPointError(f"non-finite command at control step {k}")
-        rk4_batch_wind_sequence(bs.x, u, w4, bs.ps, bs.dt)
-        steps += sub
-        x = bs.x
+        x = bs.step_winds(u, w4)
         e = quat_to_euler(x[:, 6:10])
         att[k] = np.degrees(e)
         pos[k] = x[:, 0:3]
         act[k] = u
-        t_col[k] = steps * bs.dt  # as plant.sim.Simulator.t
+        t_col[k] = bs.t  # as plant.sim.Simulator.t
         bad = ~np.isfinite(x).all(axis=1) | (np.abs(e[:, 0]) > 1.4) | (np.abs(e[:, 1]) > 1.4)
         new = bad & alive
         if new.any():

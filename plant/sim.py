@@ -23,6 +23,7 @@ from plant.vehicle import (
     evaluate,
     new_work,
     rk4_batch_inplace,
+    rk4_batch_winds_inplace,
     rk4_inplace,
     rk4_steps_inplace,
 )
@@ -187,6 +188,30 @@ class BatchSimulator:
                                                      (self.x.shape[0], 3)))
         rk4_batch_inplace(self.x, u, w, self.ps, self.dt, n)
         self._steps += n
+        self.t = self._steps * self.dt
+        return self.x
+
+    def step_winds(self, u: np.ndarray, winds: np.ndarray) -> np.ndarray:
+        """Advance all vehicles ``m`` steps with inputs ``u`` (N, 4) held and a new wind at
+        every step: ``winds[j]`` (N, 3) (m/s NED) over step ``j`` of ``winds`` (m, N, 3), as
+        :meth:`plant.wind.BatchWind.block` gives them. Returns the states (a view).
+
+        Raises
+        ------
+        ValueError
+            If ``u`` or ``winds`` has the wrong shape, or ``u`` is not finite (nothing is
+            changed then).
+        """
+        nv = self.x.shape[0]
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        winds = np.ascontiguousarray(winds, dtype=np.float64)
+        if u.shape != (nv, N_INPUT):
+            raise ValueError(f"actuator inputs must be ({nv}, {N_INPUT}), got {u.shape}")
+        if winds.ndim != 3 or winds.shape[1:] != (nv, 3):
+            raise ValueError(f"winds must be (m, {nv}, 3), got {winds.shape}")
+        if not rk4_batch_winds_inplace(self.x, u, winds, self.ps, self.dt):
+            _check_input(u)  # raises, naming the problem
+        self._steps += winds.shape[0]
         self.t = self._steps * self.dt
         return self.x
 

@@ -179,14 +179,64 @@ def rk4_steps_inplace(x, u_in, u, winds, stride, p, dt, n_steps, work, wind_now)
     return True
 
 
+# Vehicles of a batch are stepped in this many slices (fewer when there are fewer vehicles),
+# shared out among the threads: one scratch array per slice, and slices small enough to keep
+# both cores busy to the end of a call.
+_SLICES = 64
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def rk4_batch_inplace(xs, us, winds, ps, dt, n_steps):
     """Batched RK4: vehicle ``i`` is ``xs[i]`` with inputs ``us[i]``, wind ``winds[i]`` and
     parameters ``ps[i]`` (each (N, ...) arrays), stepped with the same ``rk4_inplace``."""
     nv = xs.shape[0]
-    for i in prange(nv):
+    ns = min(nv, _SLICES)
+    for c in prange(ns):
         work = np.empty((6, N_STATE + N_DIAG))
-        rk4_inplace(xs[i], us[i], winds[i], ps[i], dt, n_steps, work)
+        for i in range(c * nv // ns, (c + 1) * nv // ns):
+            rk4_inplace(xs[i], us[i], winds[i], ps[i], dt, n_steps, work)
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def rk4_batch_winds_inplace(xs, us, winds, ps, dt):
+    """Batched RK4 with a new wind at every step: vehicle ``i`` (state ``xs[i]``, inputs
+    ``us[i]`` held, parameters ``ps[i]``) advances ``m = winds.shape[0]`` steps of ``dt`` (s),
+    the wind ``winds[j, i]`` (m/s NED) over step ``j``; the same ``rk4_inplace`` per vehicle
+    and step as :class:`plant.sim.Simulator` (one vehicle, a wind per step) calls.
+
+    Returns False, changing nothing, if an input of ``us`` is not finite; otherwise True.
+    """
+    nv = xs.shape[0]
+    m = winds.shape[0]
+    for i in range(nv):
+        for c in range(us.shape[1]):
+            if not np.isfinite(us[i, c]):
+                return False
+    ns = min(nv, _SLICES)
+    for c in prange(ns):
+        work = np.empty((6, N_STATE + N_DIAG))
+        for i in range(c * nv // ns, (c + 1) * nv // ns):
+            for j in range(m):
+                rk4_inplace(xs[i], us[i], winds[j, i], ps[i], dt, 1, work)
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _dcm_batch(quat, out):
+    """Rotation matrices body->NED (N, 3, 3) of quaternions (N, 4), by plant.frames'."""
+    for i in range(quat.shape[0]):
+        r = quat_to_dcm(quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3])
+        for j in range(9):
+            out[i, j // 3, j % 3] = r[j]
+
+
+def vel_ned_batch(x: np.ndarray) -> np.ndarray:
+    """Velocities NED (m/s), shape (N, 3), of plant states ``x`` (N, 17): ``R(q) @ v_body``
+    per vehicle, as ``controller.law.Estimate.from_state`` computes it for one."""
+    r = np.empty((x.shape[0], 3, 3))
+    _dcm_batch(np.ascontiguousarray(x[:, 6:10]), r)
+    v = np.ascontiguousarray(x[:, 3:6])
+    return (r @ v[:, :, None])[:, :, 0]
 
 
 def new_work() -> np.ndarray:

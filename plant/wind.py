@@ -16,19 +16,28 @@ uniform when all its parts are.
 stateful: it runs discretised shaping filters forward in time and must be queried at
 non-decreasing ``t``; its output is a pure function of the seed and of ``t`` (not of how
 the queries are spaced). `wind_from_config` builds any of them from a scenario-file table.
+
+`BatchWind` is the batched path: the winds of N vehicles (any sums of these uniform models, at
+most one Dryden turbulence each) at every physics step, computed by one compiled kernel with
+the very operations of the scalar classes, so it gives the same floats bit for bit
+(tests/test_wind.py holds the two equal).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 from scipy.linalg import expm, solve_continuous_lyapunov
 
 __all__ = [
+    "BatchWind",
     "Composite",
+    "DrydenFilter",
     "DrydenWind",
     "NoWind",
     "SteadyWind",
@@ -182,6 +191,11 @@ class StepGust(_UniformWind):
         self._gust = _floats3(self.vel_ned)
         self._base = _floats3(self.base)
 
+    @property
+    def t_end(self) -> float:
+        """End of the gust (s): `t_start` + `duration`, inf for a gust that never ends."""
+        return self._t_end
+
     def velocity_tuple(self, t: float) -> tuple[float, float, float]:
         """Air velocity NED (m/s) at time `t` (s) as three floats (`t` is not checked)."""
         return self._gust if self.t_start <= t < self._t_end else self._base
@@ -311,6 +325,36 @@ def _shaping_filter(order: int, tau: float) -> tuple[np.ndarray, np.ndarray, np.
     return a, b, c
 
 
+@dataclass(frozen=True)
+class DrydenFilter:
+    """The discrete filter a `DrydenWind` runs (its `discrete_filter`), in its own units.
+
+    State x (5,): longitudinal (1), lateral (2), vertical (2) filter states. One step of
+    `dt` (s): ``x+ = ad @ x + g @ n`` with n ~ N(0, I5); the air velocity NED (m/s) of a state
+    is ``(u cos - v sin, u sin + v cos, w)`` with ``u = c[0] x[0]``,
+    ``v = c[1] x[1] + c[2] x[2]``, ``w = c[3] x[3] + c[4] x[4]``; the start is
+    ``start @ n0`` (a draw of the stationary distribution).
+    """
+
+    ad: np.ndarray  # (5, 5) state transition over one step
+    g: np.ndarray  # (5, 5) noise gain (m/s per unit white noise, in state units)
+    c: np.ndarray  # (5,) output coefficients (cu, cv1, cv2, cw1, cw2)
+    cos_heading: float  # cosine of the longitudinal axis' heading
+    sin_heading: float  # sine of it
+    dt: float  # filter step (s)
+    start: np.ndarray  # (5, 5) square root of the stationary state covariance
+
+
+def _start_state(start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A stationary filter state (5,): the first draw of a turbulence's noise stream."""
+    return start @ rng.standard_normal(5)
+
+
+def _noise_block(rng: np.random.Generator) -> np.ndarray:
+    """The next `_NOISE_BLOCK` white-noise rows (B, 5) of a turbulence's noise stream."""
+    return rng.standard_normal((_NOISE_BLOCK, 5))
+
+
 class DrydenWind:
     """Dryden turbulence (MIL-F-8785C), spatially uniform, from seeded white noise.
 
@@ -430,12 +474,23 @@ class DrydenWind:
         self._c = (c[0, 0], c[1, 1], c[1, 2], c[2, 3], c[2, 4])
         self._p0 = p0
 
+    def discrete_filter(self) -> DrydenFilter:
+        """The discrete filter this turbulence runs (copies), for `BatchWind`."""
+        return DrydenFilter(ad=np.array(self._ad), g=np.array(self._g), c=np.array(self._c),
+                            cos_heading=self._cos, sin_heading=self._sin, dt=self.dt,
+                            start=self._p0.copy())
+
+    def noise_source(self) -> np.random.Generator:
+        """A new generator of this turbulence's noise stream, as `reset` starts it: the seed's
+        ``default_rng``, drawn once for the start state, then in blocks of 4096 x 5 rows."""
+        return np.random.default_rng(self.seed)
+
     def reset(self) -> None:
         """Rewind to t = 0 with the seed's initial state (stationary draw)."""
-        self._rng = np.random.default_rng(self.seed)
+        self._rng = self.noise_source()
         self._noise = np.empty((0, 5))
         self._noise_i = 0
-        x0 = self._p0 @ self._rng.standard_normal(5)
+        x0 = _start_state(self._p0, self._rng)
         self._x = x0.tolist()
         self._k = 0  # index of the step whose output is _y0
         self._y0 = self._output(self._x)
@@ -451,7 +506,7 @@ class DrydenWind:
 
     def _step(self, x: list[float]) -> list[float]:
         if self._noise_i >= len(self._noise):
-            self._noise = self._rng.standard_normal((_NOISE_BLOCK, 5)).tolist()
+            self._noise = _noise_block(self._rng).tolist()
             self._noise_i = 0
         n = self._noise[self._noise_i]
         self._noise_i += 1
@@ -513,6 +568,210 @@ class DrydenWind:
             f"length={self.length.tolist()}, airspeed={self.airspeed}, "
             f"heading_deg={self.heading_deg}, dt={self.dt})"
         )
+
+
+@njit(cache=True, error_model="numpy")
+def _dryden_output_row(c, cs, sn, x, y, i):
+    """y[i] (m/s NED): the air velocity of filter state x[i], as `DrydenWind._output`."""
+    u = c[i, 0] * x[i, 0]
+    v = c[i, 1] * x[i, 1] + c[i, 2] * x[i, 2]
+    w = c[i, 3] * x[i, 3] + c[i, 4] * x[i, 4]
+    y[i, 0] = u * cs[i] - v * sn[i]
+    y[i, 1] = u * sn[i] + v * cs[i]
+    y[i, 2] = w
+
+
+@njit(cache=True, error_model="numpy")
+def _batch_wind_kernel(k0, m, dt, n_parts, kind, bare, t_start, t_end, gust, base, has_d,
+                       dt_f, ad, g, c, cs, sn, x, x1, y0, y1, kf, noise, noise_i, out):
+    """Winds (m/s NED) of N vehicles at physics steps k0 .. k0+m-1 (t = k dt, s) into
+    out (m, N, 3); see `BatchWind`. Returns the steps done: fewer than ``m`` when a
+    turbulence's noise block ``noise[i]`` is used up (refill it, call again)."""
+    nv = n_parts.shape[0]
+    nb = noise.shape[1]
+    for j in range(m):
+        t = (k0 + j) * dt
+        for i in range(nv):  # DrydenWind._advance_to, flight by flight
+            if not has_d[i]:
+                continue
+            k = math.floor(t / dt_f[i] + 1e-9)
+            while kf[i] < k:
+                r = noise_i[i]
+                if r >= nb:
+                    return j
+                for a in range(5):
+                    x[i, a] = x1[i, a]
+                for a in range(3):
+                    y0[i, a] = y1[i, a]
+                n0 = noise[i, r, 0]
+                n1 = noise[i, r, 1]
+                n2 = noise[i, r, 2]
+                n3 = noise[i, r, 3]
+                n4 = noise[i, r, 4]
+                a_ = ad[i]
+                g_ = g[i]
+                x1[i, 0] = a_[0, 0] * x[i, 0] + g_[0, 0] * n0
+                x1[i, 1] = (a_[1, 1] * x[i, 1] + a_[1, 2] * x[i, 2] + g_[1, 1] * n1
+                            + g_[1, 2] * n2)
+                x1[i, 2] = (a_[2, 1] * x[i, 1] + a_[2, 2] * x[i, 2] + g_[2, 1] * n1
+                            + g_[2, 2] * n2)
+                x1[i, 3] = (a_[3, 3] * x[i, 3] + a_[3, 4] * x[i, 4] + g_[3, 3] * n3
+                            + g_[3, 4] * n4)
+                x1[i, 4] = (a_[4, 3] * x[i, 3] + a_[4, 4] * x[i, 4] + g_[4, 3] * n3
+                            + g_[4, 4] * n4)
+                _dryden_output_row(c, cs, sn, x1, y1, i)
+                noise_i[i] = r + 1
+                kf[i] += 1
+        for i in range(nv):  # Composite.velocity_tuple over the flight's parts, in order
+            f = 0.0
+            if has_d[i]:
+                s = t / dt_f[i]
+                f = min(max(s - math.floor(s + 1e-9), 0.0), 1.0)
+            for a in range(3):
+                acc = 0.0
+                for q in range(n_parts[i]):
+                    if kind[i, q] == 0:
+                        on = t_start[i, q] <= t and t < t_end[i, q]
+                        v = gust[i, q, a] if on else base[i, q, a]
+                    else:
+                        v = y0[i, a] + f * (y1[i, a] - y0[i, a])
+                    acc = v if bare[i] else acc + v
+                out[j, i, a] = acc
+    return m
+
+
+_STEP, _DRYDEN = 0, 1
+_BATCH_NOISE_VALUES = 1 << 22  # white-noise values held per refill, over all vehicles
+
+
+class BatchWind:
+    """The winds of N vehicles, physics step by physics step, in one compiled kernel.
+
+    Vehicle i's wind is ``winds[i]``: a `NoWind`, `SteadyWind`, `StepGust` or `DrydenWind`,
+    or a `Composite` of them (nested or not) holding at most one `DrydenWind`. `block`
+    returns, for every vehicle, exactly the floats ``winds[i].velocity_tuple(k * dt)`` gives
+    at the physics steps k = 0, 1, 2, ... (what `plant.sim.Simulator` reads before each step):
+    the same gust test, the same filter recursion, seeded noise stream, interpolation and
+    summation order. The wind objects are read through their public interface as they are
+    at t = 0; their state is neither read nor changed.
+
+    Parameters
+    ----------
+    winds : sequence of Wind
+        One wind per vehicle.
+    dt : float
+        Physics step (s), positive.
+
+    Raises
+    ------
+    ValueError
+        If a wind is of another kind (not uniform in space) or holds two turbulences, or
+        `dt` is not positive; the message names the vehicle.
+    """
+
+    def __init__(self, winds: Sequence[Wind], dt: float) -> None:
+        self.dt = _real("dt", dt)
+        if self.dt <= 0.0:
+            raise ValueError(f"dt must be positive, got {self.dt}")
+        parts = [self._parts(w, i) for i, w in enumerate(winds)]
+        n = len(parts)
+        width = max((len(p) for p in parts), default=0)
+        self.n_parts = np.array([len(p) for p in parts], dtype=np.int64)
+        self.kind = np.zeros((n, width), dtype=np.int64)
+        self.bare = np.array([not isinstance(w, Composite) for w in winds], dtype=np.bool_)
+        self.t_start = np.zeros((n, width))
+        self.t_end = np.zeros((n, width))
+        self.gust = np.zeros((n, width, 3))
+        self.base = np.zeros((n, width, 3))
+        self.has_d = np.zeros(n, dtype=np.bool_)
+        self.dt_f = np.ones(n)
+        self.ad = np.zeros((n, 5, 5))
+        self.g = np.zeros((n, 5, 5))
+        self.c = np.zeros((n, 5))
+        self.cs = np.ones(n)
+        self.sn = np.zeros(n)
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        # filter state before its first step: stepping once gives DrydenWind.reset()'s state
+        self.x = np.zeros((n, 5))
+        self.x1 = np.zeros((n, 5))
+        for i, ps in enumerate(parts):
+            for q, w in enumerate(ps):
+                if isinstance(w, DrydenWind):
+                    f = w.discrete_filter()
+                    self.kind[i, q] = _DRYDEN
+                    self.has_d[i] = True
+                    self.dt_f[i] = f.dt
+                    self.ad[i], self.g[i], self.c[i] = f.ad, f.g, f.c
+                    self.cs[i], self.sn[i] = f.cos_heading, f.sin_heading
+                    rng = w.noise_source()
+                    self.x1[i] = _start_state(f.start, rng)
+                    self._rngs[i] = rng
+                elif isinstance(w, StepGust):
+                    self.t_start[i, q], self.t_end[i, q] = w.t_start, w.t_end
+                    self.gust[i, q], self.base[i, q] = w.vel_ned, w.base
+                else:  # SteadyWind: a gust that always blows
+                    self.t_start[i, q], self.t_end[i, q] = -math.inf, math.inf
+                    self.gust[i, q] = self.base[i, q] = w.vel_ned
+        self.y0 = np.zeros((n, 3))
+        self.y1 = np.zeros((n, 3))
+        for i in range(n):
+            _dryden_output_row(self.c, self.cs, self.sn, self.x1, self.y1, i)
+        self.kf = np.full(n, -1, dtype=np.int64)
+        # noise drawn in blocks smaller than DrydenWind's when N is large: a Generator's
+        # normals do not depend on how the draws are split, so the stream is the same
+        turbulent = int(self.has_d.sum())
+        self._rows = max(16, min(_NOISE_BLOCK, _BATCH_NOISE_VALUES // max(5 * turbulent, 1)))
+        self.noise = np.zeros((n, self._rows if turbulent else 0, 5))
+        self.noise_i = np.full(n, self._rows if turbulent else 0, dtype=np.int64)
+        self.k = 0  # the next physics step
+
+    @staticmethod
+    def _parts(wind: Wind, i: int) -> list:
+        if isinstance(wind, Composite):
+            out = [p for w in wind.winds for p in BatchWind._parts(w, i)]
+            if sum(isinstance(p, DrydenWind) for p in out) > 1:
+                raise ValueError(f"winds[{i}] holds more than one DrydenWind: {wind!r}")
+            return out
+        if type(wind) is NoWind:
+            return []  # adds +0.0 to a sum that is never -0.0: nothing
+        if type(wind) in (SteadyWind, StepGust, DrydenWind):
+            return [wind]
+        raise ValueError(f"winds[{i}]: BatchWind takes NoWind, SteadyWind, StepGust, DrydenWind "
+                         f"and Composites of them, got {wind!r}")
+
+    @property
+    def n(self) -> int:
+        """Number of vehicles."""
+        return self.n_parts.shape[0]
+
+    @property
+    def t(self) -> float:
+        """Time of the next physics step (s)."""
+        return self.k * self.dt
+
+    def _refill(self) -> None:
+        for i, rng in enumerate(self._rngs):
+            if rng is not None and self.noise_i[i] >= self._rows:
+                self.noise[i] = rng.standard_normal((self._rows, 5))
+                self.noise_i[i] = 0
+
+    def block(self, m: int) -> np.ndarray:
+        """Winds (m/s NED), shape (m, N, 3), of the next `m` physics steps."""
+        out = np.empty((m, self.n, 3))
+        done = 0
+        while done < m:
+            done += _batch_wind_kernel(
+                self.k + done, m - done, self.dt, self.n_parts, self.kind, self.bare,
+                self.t_start, self.t_end, self.gust, self.base, self.has_d, self.dt_f, self.ad,
+                self.g, self.c, self.cs, self.sn, self.x, self.x1, self.y0, self.y1, self.kf,
+                self.noise, self.noise_i, out[done:])
+            if done < m:
+                self._refill()
+        self.k += m
+        return out
+
+    def __repr__(self) -> str:
+        return f"BatchWind(n={self.n}, dt={self.dt}, turbulent={int(self.has_d.sum())})"
 
 
 _KEYS: dict[str, set[str]] = {

@@ -293,6 +293,44 @@ def test_batched_equals_single_bit_for_bit():
         assert np.array_equal(sim.x, batch.x[i])
 
 
+def test_batched_with_a_wind_per_step_equals_single_bit_for_bit():
+    """BatchSimulator.step_winds fed by BatchWind against Simulator reading each wind object
+    (its one-call uniform path), over changing inputs, turbulence and a gust, perturbed plants,
+    and vehicles on the ground (contact) among vehicles in the air."""
+    from plant.wind import BatchWind, Composite, DrydenWind, StepGust
+
+    tr = trim(PARAMS)
+    rng = np.random.default_rng(7)
+    n = 7
+    x0 = np.repeat(tr.x[None, :], n, axis=0)
+    x0[:, 10:13] += rng.normal(scale=0.3, size=(n, 3))
+    x0[:3] = resting_state(PARAMS)  # three on their feet: the ground contact acts
+    params = [PARAMS.perturbed(inertia=a, mass=b, vane_effectiveness=c)
+              for a, b, c in rng.uniform(0.8, 1.2, (n, 3))]
+
+    def winds():
+        return [Composite(StepGust(0.05 + 0.01 * i, [2.0, -1.0 * i, 0.3]),
+                          DrydenWind(seed=i, w20=3.0 + i, heading_deg=50.0 * i))
+                for i in range(n)]
+
+    batch = BatchSimulator(params, x0)
+    bw = BatchWind(winds(), batch.dt)
+    sims = [Simulator(p, x, wind=w) for p, x, w in zip(params, x0, winds(), strict=True)]
+    for _ in range(60):
+        u = tr.u + rng.normal(scale=0.1, size=(n, 4))
+        batch.step_winds(u, bw.block(4))
+        for i, sim in enumerate(sims):
+            sim.step(u[i], 4)
+            assert np.array_equal(sim.x, batch.x[i]), i
+        assert all(s.t == batch.t for s in sims)
+    assert np.abs(batch.x[3:, 0:3] - x0[3:, 0:3]).max() > 1e-3  # the wind moved them
+    u[2, 1] = np.nan
+    x = batch.x.copy()
+    with pytest.raises(ValueError, match="not finite"):
+        batch.step_winds(u, bw.block(4))
+    assert np.array_equal(batch.x, x)
+
+
 def test_bad_inputs_are_rejected():
     tr = trim(PARAMS)
     sim = Simulator(PARAMS, tr.x)

@@ -254,3 +254,49 @@ class _Positional:
 
     def velocity_batch(self, t, pos_ned):
         return np.tile(self.velocity(t, pos_ned), (len(pos_ned), 1))
+
+
+def _batch_winds() -> list:
+    """One of every kind BatchWind takes, bare and in (nested) composites, -0.0 included."""
+    return [
+        NoWind(),
+        SteadyWind([1.0, 2.0, -0.0]),
+        StepGust(0.2, [-0.0, 1.0, 2.0], duration=0.3, base=[0.5, 0.0, 0.0]),
+        _dryden(seed=5, dt=0.0025),
+        Composite(),
+        Composite(SteadyWind([0.5, 0.0, 0.0]),
+                  Composite(NoWind(), DrydenWind(seed=2, w20=4.0, heading_deg=40.0, dt=0.01)),
+                  StepGust(0.05, [2.0, 1.0, 0.0])),
+        Composite(StepGust(0.3, [3.0, -1.0, 0.0]), DrydenWind(seed=9, w20=7.0, dt=0.001)),
+    ]
+
+
+def test_batched_wind_gives_every_scalar_wind_bit_for_bit() -> None:
+    from plant.wind import BatchWind
+
+    scalar = _batch_winds()
+    batch = BatchWind(_batch_winds(), 1e-3)
+    m = 9000  # past two refills of DrydenWind's noise block (4096 steps at dt = 1 ms)
+    got = np.concatenate([batch.block(1000), batch.block(1), batch.block(m - 1001)])
+    ref = np.array([[w.velocity_tuple(k * 1e-3) for w in scalar] for k in range(m)])
+    assert got.shape == (m, len(scalar), 3) and batch.t == m * 1e-3
+    assert got.tobytes() == ref.tobytes()  # bit for bit, signed zeros included
+    # the noise is drawn in blocks of other sizes when there are many vehicles: same stream
+    small = BatchWind([DrydenWind(seed=9, w20=7.0, dt=0.001)], 1e-3)
+    small._rows = 100
+    small.noise = np.zeros((1, 100, 5))
+    small.noise_i[:] = 100
+    alone = DrydenWind(seed=9, w20=7.0, dt=0.001)
+    ref = np.array([alone.velocity_tuple(k * 1e-3) for k in range(m)])
+    assert small.block(m)[:, 0].tobytes() == ref.tobytes()
+
+
+def test_batched_wind_refuses_what_it_cannot_reproduce() -> None:
+    from plant.wind import BatchWind
+
+    with pytest.raises(ValueError, match=r"winds\[1\].*more than one DrydenWind"):
+        BatchWind([NoWind(), Composite(_dryden(seed=1), _dryden(seed=2))], 1e-3)
+    with pytest.raises(ValueError, match=r"winds\[0\]: BatchWind takes"):
+        BatchWind([Composite(SteadyWind([1.0, 0.0, 0.0]), _Positional())], 1e-3)
+    with pytest.raises(ValueError, match="dt"):
+        BatchWind([NoWind()], 0.0)
