@@ -852,6 +852,7 @@ def main(argv: list[str] | None = None) -> int:
                                registry, args.gcs_sysid)
     loader = KernelLoader("hil-fc", lambda: load_kernels(
         args.law, None if args.truth else args.estimator))
+    booting.step(0.0)  # the first HEARTBEAT before the loader takes the interpreter's lock
     loader.start()
     while not loader.ready() and not stop.is_set():
         booting.step(0.05)
