@@ -776,8 +776,15 @@ def load_kernels(law_spec: str = DEFAULT_LAW, estimator_spec: str | None = DEFAU
         If the law or the estimator cannot be built; the message names which and why.
     """
     load_flight_stack()
-    home = Home(0.0, 0.0, 0.0)
-    geodetic_to_ned(home, 0.0, 0.0, 0.0)  # the geodesy the first GPS fix needs, compiled now
+    from plant.geodesy import local_geodetic
+
+    # the geodesy the first fix, truth and position telemetry need, compiled now, not in the
+    # first seconds of the lockstep
+    home = Home(47.0, 8.0, 500.0)
+    geodetic_to_ned(home, 47.0, 8.0, 500.0)
+    local = local_geodetic(home)
+    local.geodetic(1.0, 1.0, -1.0)
+    local.to_ned(47.0, 8.0, 500.0)
     try:
         law = load_factory(law_spec)()
     except Exception as exc:  # noqa: BLE001 - a plug-in may raise anything: one line, exit 2
