@@ -144,8 +144,8 @@ class EstimatorConfig:
         The same four gains while the caller says the vehicle is in the air (`Estimator.in_air`,
         from the flight controller's state): never stationary there, since a steady hover
         reads like rest to gyro and accelerometer while the accelerometer takes the hover's slow
-        horizontal accelerations for tilt; a lower accelerometer weight and a slow bias, the
-        bias learnt at rest before take-off being kept.
+        horizontal accelerations for tilt; a lower accelerometer weight, the gyro bias still
+        tracked (with noisy sensors a slower bias left 1-2 deg of tilt error in the hover).
     static_gyro_dev : float
         Stationary while the RMS deviation of the gyro from its 1 s mean stays below this
         (rad/s) ...
@@ -225,7 +225,7 @@ class EstimatorConfig:
     kp_mag_static: float = 1.0
     ki_mag_static: float = 0.25
     kp_acc_air: float = 0.05
-    ki_acc_air: float = 0.002
+    ki_acc_air: float = 0.02
     kp_mag_air: float = 0.2
     ki_mag_air: float = 0.01
     static_gyro_dev: float = 0.01
