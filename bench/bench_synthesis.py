@@ -113,8 +113,8 @@ def run(small: bool = False, vertex_box: bool = False) -> dict[str, float | int 
     Returns
     -------
     dict
-        ``n_states``, ``cpu``, ``*_solve_s`` (wall-clock solve times including cvxpy's
-        compilation, s), ``*_solver_s`` (time inside Clarabel, s), ``*_gap_pct`` (gap of
+        ``n_states``, ``cpu``, ``*_solve_s`` (wall-clock solve times including the problem's
+        assembly, s), ``*_solver_s`` (time inside Clarabel, s), ``*_gap_pct`` (gap of
         each H-infinity bound to the Riccati optimum, %), the optimal levels and the H2 figures.
     """
     p = hover_plant(small=small)
