@@ -79,10 +79,11 @@ def run(small: bool = False, repeats: int | None = None) -> dict:
     sim = Simulator(p, tr.x)
     sim.step(tr.u, 10)
     n_py = single_steps // 10
-    t_py = min(_timed(lambda: sim.step(tr.u, n_py))[0] for _ in range(repeats))
+    py = [n_py / _timed(lambda: sim.step(tr.u, n_py))[0] for _ in range(repeats)]
 
     out = {"machine": machine(), "threads": numba.get_num_threads(), "repeats": repeats,
-           "simulator_step_calls_per_s": n_py / t_py, "batched": {}}
+           "simulator_steps_per_s": statistics.median(py), "simulator": _spread(py),
+           "batched": {}}
     refs: list[float] = []
     rss_before = rss_after = None
     for n in SIZES if not small else SIZES[:3]:
@@ -139,8 +140,8 @@ def report(r: dict) -> None:
           f"end {lb[0]:.2f} {lb[1]:.2f} {lb[2]:.2f}")
     print(f"  single vehicle, compiled RK4 loop   : {_fmt(r['single_reference'])} steps/s "
           "(the reference; target >= 50,000)")
-    print(f"  single vehicle, Simulator.step()    : {r['simulator_step_calls_per_s']:>12,.0f} "
-          "steps/s (Python loop, one step a call)")
+    print(f"  single vehicle, Simulator.step()    : {_fmt(r['simulator'])} steps/s "
+          "(10,000 steps a call, no wind)")
     for n, b in r["batched"].items():
         tgt = f"  (target >= {TARGET_RATE:,})" if n == str(TARGET_N) else ""
         print(f"  batched N = {n:>6}, wall            : {_fmt(b['vehicle_steps_per_s'])} "
