@@ -29,8 +29,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from itertools import product
@@ -45,6 +43,7 @@ from controller.law import (
     PidAttitude,
     StateFeedbackAttitude,
 )
+from plant.atomic_io import write_json_atomic  # noqa: F401  (public: gains files)
 from plant.linearize import linearize_euler
 from plant.params import SaucerParams
 from plant.trim import trim
@@ -485,22 +484,6 @@ def guarantee_summary(d: AttitudeDesign) -> dict:
             "points": b.points,
             "check_time_s": b.time_s})
     return out
-
-
-def write_json_atomic(path: str | Path, doc: dict) -> None:
-    """Write JSON so that a crash never leaves a half-written file (temp file + rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(doc, fh, indent=2, default=_jsonable)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class GainsError(ValueError):

@@ -538,9 +538,9 @@ def make_law(gains_path: str | None = None, kind: str | None = None) -> TupleLaw
         design_attitude,
         gains_document,
         load_gains,
-        write_json_atomic,
     )
     from controller.design import make_law as law_from_doc
+    from plant.atomic_io import write_json_atomic
     from plant.params import load_params
 
     path = Path(gains_path or os.environ.get("SAUCER_GAINS", "saucer_gains.json"))

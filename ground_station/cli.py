@@ -193,14 +193,10 @@ def _write_live_summary(live, path: Path, gust_time: float) -> None:
     series = live.build()
     if series.t.size == 0:
         return
-    import json
-
-    from ground_station.export import atomic_file
     from ground_station.report import summarize
+    from plant.atomic_io import write_json_atomic
 
-    summary = summarize(series, gust_time=gust_time)
-    with atomic_file(path) as fh:  # not controller.design's: it imports the design (seconds)
-        json.dump(summary, fh, indent=2, default=lambda v: v.tolist())
+    write_json_atomic(path, summarize(series, gust_time=gust_time))
 
 
 def replay(args: argparse.Namespace) -> int:

@@ -244,11 +244,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _report(out: Path, a) -> int:
-    from controller.design import write_json_atomic
     from controller.metrics import attitude_summary
     from ground_station.export import load_timeseries, write_tidy_csv
     from ground_station.report import make_report, setpoints_of
     from ground_station.tlog import load_series
+    from plant.atomic_io import write_json_atomic
 
     tlog = out / "flight.tlog"
     summary = make_report(tlog, out, gust_time=20.0)

@@ -25,16 +25,16 @@ where the signal has no reading yet).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import os
 import re
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from plant.atomic_io import atomic_file
 
 _HEADER_CELL = re.compile(r"^\s*(.*?)\s*\[(.*)\]\s*$")
 _MATLAB_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,62}$")
@@ -232,21 +232,6 @@ def write_mat(ts: TimeSeries, path: str | os.PathLike) -> Path:
     except OSError as exc:
         raise ExportError(f"cannot write {path}: {exc}") from exc
     return path
-
-
-@contextlib.contextmanager
-def atomic_file(path: Path, mode: str = "w", **kwargs):
-    """Open a temporary file beside ``path`` and rename it over ``path`` once written, fsynced:
-    a crash or a signal leaves the old file or the whole new one, never half of it."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode, **kwargs) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 def write_tidy_csv(ts: TimeSeries, path: str | os.PathLike) -> Path:

@@ -158,7 +158,7 @@ def make_report(tlog: str | Path, out_dir: str | Path, *, gust_time: float = 20.
     }
     if series.position_t.size:
         summary["max_altitude_m"] = float(np.max(-series.position[:, 2]))
-    from controller.design import write_json_atomic
+    from plant.atomic_io import write_json_atomic
 
     json.dumps(summary, allow_nan=False)  # refuse NaN before anything is written
     write_json_atomic(out / "summary.json", summary)

@@ -803,7 +803,7 @@ def write_outputs(res: CampaignResult, out: Path, gains_files: dict[str, Path],
         "files": {"table": "flights.csv", "envelope": ["envelope.png", "envelope.npz"],
                   "worst": "worst/*.toml (worst.toml: the first design's worst flight)"},
     }
-    from controller.design import write_json_atomic
+    from plant.atomic_io import write_json_atomic
 
     write_json_atomic(out / "summary.json", summary)
     return summary
@@ -817,8 +817,8 @@ def _design_docs(designs, params, gains_path: Path, out: Path) -> tuple[dict, di
         design_attitude,
         gains_document,
         load_gains,
-        write_json_atomic,
     )
+    from plant.atomic_io import write_json_atomic
 
     if gains_path.exists():
         base = load_gains(gains_path)

@@ -56,16 +56,17 @@ import numpy as np
 
 from hil.autopilot.params import ParamRegistry, Tunable, default_registry
 from hil.autopilot.state_machine import FlightState, Target, Transition
-from hil.link import Link, LinkError, listen_url, read_signing_key
-from hil.process_args import (
-    OneLineParser,
-    check_readable,
+from hil.cli_args import (
+    Parser,
     factory_spec,
+    fail,
+    input_file_problem,
+    positive_float,
     positive_int,
-    positive_seconds,
     readable_file,
     sysid,
 )
+from hil.link import Link, LinkError, listen_url, read_signing_key
 from hil.realtime import add_priority_argument, apply_priority, lockstep_spin_s, settle
 from hil.startup import BootingAutopilot, KernelLoader, announce_compile
 from hil.wire import (
@@ -715,7 +716,7 @@ class FlightController:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="hil-fc", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="hil-fc", description=__doc__.split("\n\n")[0])
     p.add_argument("--sim", default=DEFAULT_SIM_URL, help="simulator link (pymavlink string)")
     p.add_argument("--baud", type=positive_int, default=921600,
                    help="serial baud rate of --sim")
@@ -729,12 +730,12 @@ def _parser() -> argparse.ArgumentParser:
                         "$SAUCER_GAINS, else ./saucer_gains.json)")
     p.add_argument("--estimator", type=factory_spec, default=DEFAULT_ESTIMATOR,
                    help="estimator MODULE:CALLABLE")
-    p.add_argument("--duration", type=positive_seconds, default=None,
+    p.add_argument("--duration", type=positive_float, default=None,
                    help="stop after this many s (wall clock, from when the kernels are in)")
-    p.add_argument("--land-at", type=positive_seconds, metavar="SECONDS",
+    p.add_argument("--land-at", type=positive_float, metavar="SECONDS",
                    help="land at this simulated time, at that control step (as a scenario's "
                         "land_at offline; hil-demo passes its --land-at)")
-    p.add_argument("--log-interval", type=positive_seconds, default=10.0,
+    p.add_argument("--log-interval", type=positive_float, default=10.0,
                    help="counter log period (s)")
     p.add_argument("--log-level", default="INFO", type=str.upper,
                    choices=["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"])
@@ -824,14 +825,14 @@ def main(argv: list[str] | None = None) -> int:
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
     gains = _gains_file() if args.law == DEFAULT_LAW else None
+    if gains is not None and (problem := input_file_problem(gains, "gains file")):
+        return fail("hil-fc", problem)
     try:
-        if gains is not None:
-            check_readable(gains, "gains file")
         sched = apply_priority(args.rt_priority, "hil-fc")
         sim_url = listen_url(args.sim, args.bind)
         gcs_urls = [listen_url(u, args.bind) for u in args.gcs or DEFAULT_GCS_URLS]
         key = read_signing_key(args.signing_key) if args.signing_key else None
-    except (OSError, ValueError, argparse.ArgumentTypeError) as exc:
+    except (OSError, ValueError) as exc:
         print(f"hil-fc: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()

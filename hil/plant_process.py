@@ -32,17 +32,17 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.link import Link, LinkError, listen_url
-from hil.process_args import (
-    OneLineParser,
-    non_negative_int,
+from hil.cli_args import (
+    Parser,
+    positive_float,
     positive_int,
-    positive_seconds,
     readable_file,
     scenario_arg,
+    seed,
     writable_file,
     write_json_atomic,
 )
+from hil.link import Link, LinkError, listen_url
 from hil.realtime import add_priority_argument, apply_priority, lockstep_spin_s, settle
 from hil.startup import KernelLoader, announce_compile
 from hil.wire import (
@@ -393,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
     Start-up as PX4's simulators (:mod:`hil.startup`): the simulator port is served and
     HEARTBEAT sent within 2 s of the start while the kernels load in a thread; the run (and its
     sensor stream) starts when they are in."""
-    ap = OneLineParser(prog="hil-plant", description=__doc__.splitlines()[0])
+    ap = Parser(prog="hil-plant", description=__doc__.splitlines()[0])
     ap.add_argument("--link", default=DEFAULT_LINK,
                     help=f"pymavlink connection string (default {DEFAULT_LINK}; a serial "
                          "device such as /dev/ttyACM0 for PX4 HITL)")
@@ -404,14 +404,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="vehicle parameter file (default: the paper's)")
     ap.add_argument("--realtime", action="store_true", help="pace to the wall clock")
     ap.add_argument("--no-truth", action="store_true", help="do not send HIL_STATE_QUATERNION")
-    ap.add_argument("--failsafe-timeout", type=positive_seconds, default=0.3,
+    ap.add_argument("--failsafe-timeout", type=positive_float, default=0.3,
                     help="realtime: seconds without commands before the failsafe (default 0.3)")
-    ap.add_argument("--duration", type=positive_seconds,
+    ap.add_argument("--duration", type=positive_float,
                     help="stop after this many simulated seconds")
     ap.add_argument("--stats", type=writable_file,
                     help="write the run's timing figures (JSON) here at exit, also on SIGTERM "
                          "and SIGINT (atomically)")
-    ap.add_argument("--seed", type=non_negative_int,
+    ap.add_argument("--seed", type=seed,
                     help="sensor noise seed, >= 0 (default: the scenario's)")
     ap.add_argument("--bind", metavar="ADDR",
                     help="address a listening --link (tcpin:, udpin:) may bind beyond loopback "

@@ -192,9 +192,9 @@ def main(argv: list[str] | None = None) -> int:
         gains_document,
         load_gains,
         make_law,
-        write_json_atomic,
     )
     from hil.offline import fly
+    from plant.atomic_io import write_json_atomic
     from plant.params import ParameterError, load_params
     from plant.scenario import ScenarioError, load_scenario
 
