@@ -36,3 +36,21 @@ def test_json_writer_converts_numpy_and_refuses_the_rest(tmp_path):
         write_json_atomic(target, {"path": Path(".")})
     assert json.loads(target.read_text())["x"] == 1.5  # the old file stands
     assert [p.name for p in target.parent.iterdir()] == ["doc.json"]  # no temporary file left
+
+
+def test_written_files_get_the_mode_open_gives_not_mkstemps_0600(tmp_path):
+    import os
+    import stat
+
+    mask = os.umask(0o027)
+    try:
+        import importlib
+
+        import plant.atomic_io as aio
+
+        aio = importlib.reload(aio)  # reads the umask at import
+        aio.write_json_atomic(tmp_path / "summary.json", {"a": 1})
+    finally:
+        os.umask(mask)
+        importlib.reload(aio)
+    assert stat.S_IMODE((tmp_path / "summary.json").stat().st_mode) == 0o640
