@@ -379,6 +379,18 @@ def test_streams_and_health_bits(station):
     assert not ss.onboard_control_sensors_health & 0x10000000
 
 
+def test_gps_is_reported_unhealthy_while_the_estimator_is_not_ready():
+    """MAVSDK's local/global position health comes from the GPS bit: with fresh sensors but an
+    estimator that is not ready (arming refused), the bit must be clear, as PX4 clears it
+    until its EKF uses the GPS."""
+    fresh = 0x1 | 0x2 | 0x4 | 0x8 | 0x20
+    waiting = tm.sys_status(fresh, False)
+    assert waiting.onboard_control_sensors_present & 0x20
+    assert not waiting.onboard_control_sensors_health & 0x20
+    assert waiting.onboard_control_sensors_health & 0x7 == 0x7  # the IMU itself is fine
+    assert tm.sys_status(fresh, True).onboard_control_sensors_health & 0x20
+
+
 def test_commands_over_udp(station):
     ap, gcs = station
     got = exchange(ap, gcs, command(M.MAV_CMD_REQUEST_MESSAGE, 242), "HOME_POSITION")

@@ -122,9 +122,15 @@ class SensorHealth:
 
 def sys_status(sensor_bits: int, ready: bool) -> mavlink2.MAVLink_sys_status_message:
     """SYS_STATUS: sensors present and enabled always, healthy per ``sensor_bits``; the pre-arm
-    bit healthy if ``ready`` (estimator and sensors fine). No battery is simulated."""
+    bit healthy if ``ready`` (estimator and sensors fine). No battery is simulated.
+
+    The GPS bit is healthy only while the pre-arm checks pass too: PX4 reports its GPS
+    unhealthy until the estimator uses it, and MAVSDK reads local and global position health
+    from this bit, so a station never sees "health all OK" while arming would be refused."""
     present = SENSORS | PREARM
     health = (sensor_bits & SENSORS) | (PREARM if ready else 0)
+    if not ready:
+        health &= ~GPS
     return mavlink2.MAVLink_sys_status_message(
         present, present, health, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0
     )
