@@ -167,7 +167,9 @@ def ping_pong(round_trips: int, spin: bool) -> float:
 
 
 def run(small: bool = False) -> dict:
-    n = 500 if small else 5000
+    # a small run still flies: on the estimator, arming waits for its alignment and the take-off
+    # for the spool-up and the throttle ramp (about 4.5 s of simulated time before 0.5 m)
+    n = 1500 if small else 5000
     trips = 2000 if small else 20000
     return {"machine": machine(), "truth": cycle(n), "estimator": cycle(n, estimator=True),
             "truth_gcs": cycle(n, gcs=True),

@@ -73,14 +73,15 @@ def run(small: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         gains = gains_file(tmp)
-        lock = _run(tmp, gains, 10.0 if small else 60.0, realtime=False)
-        lock_est = _run(tmp, gains, 10.0 if small else 60.0, realtime=False, estimator=True)
-        lock_decoding = _run(tmp, gains, 10.0 if small else 60.0, realtime=False,
-                             gcs_decodes=True)
-        rt = _run(tmp, gains, 5.0 if small else 60.0, realtime=True)
+        # a small run is a smoke run (seconds of flight); the figures to quote come from 60 s
+        lock_s, rt_s = (6.0, 2.0) if small else (60.0, 60.0)
+        lock = _run(tmp, gains, lock_s, realtime=False)
+        lock_est = _run(tmp, gains, lock_s, realtime=False, estimator=True)
+        lock_decoding = _run(tmp, gains, lock_s, realtime=False, gcs_decodes=True)
+        rt = _run(tmp, gains, rt_s, realtime=True)
         # as PX4 runs on Linux: SCHED_FIFO (needs root or CAP_SYS_NICE; else says so, figures
         # then equal the normal run's)
-        rt_fifo = _run(tmp, gains, 5.0 if small else 60.0, realtime=True, rt_priority=RT_PRIORITY)
+        rt_fifo = _run(tmp, gains, rt_s, realtime=True, rt_priority=RT_PRIORITY)
     return {"machine": machine(), "lockstep": lock, "lockstep_estimator": lock_est,
             "lockstep_gcs_decoding": lock_decoding,
             "realtime": rt, "realtime_fifo": rt_fifo, "fifo_permitted": _fifo_permitted()}

@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
+import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -31,6 +33,21 @@ def _flatten(prefix: str, obj, rows: list) -> None:
         rows.append((prefix, obj))
 
 
+def _run_benches(names: list[str], small: bool, results: dict, failed: list[str]) -> None:
+    """Run each benchmark, its figures (or its error) into ``results``."""
+    for name in names:
+        print(f"== {name}", flush=True)
+        t0 = time.perf_counter()
+        try:
+            mod = importlib.import_module(name)
+            results[name] = mod.run(small=small)
+            results[name]["bench_wall_s"] = time.perf_counter() - t0
+        except Exception:  # noqa: BLE001 - report every benchmark, then fail
+            traceback.print_exc()
+            failed.append(name)
+            results[name] = {"error": traceback.format_exc(limit=3)}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--small", action="store_true", help="tiny sizes (a smoke run)")
@@ -41,17 +58,12 @@ def main(argv: list[str] | None = None) -> int:
     results: dict = {"created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                      "small": a.small}
     failed = []
-    for name in names:
-        print(f"== {name}", flush=True)
-        t0 = time.perf_counter()
-        try:
-            mod = importlib.import_module(name)
-            results[name] = mod.run(small=a.small)
-            results[name]["bench_wall_s"] = time.perf_counter() - t0
-        except Exception:  # noqa: BLE001 - report every benchmark, then fail
-            traceback.print_exc()
-            failed.append(name)
-            results[name] = {"error": traceback.format_exc(limit=3)}
+    with tempfile.TemporaryDirectory() as tmp:
+        # the HIL benchmarks fly one gains file: designed once here unless the user has one
+        from _common import gains_file
+
+        os.environ["SAUCER_GAINS"] = str(gains_file(Path(tmp)))
+        _run_benches(names, a.small, results, failed)
     Path(a.out).write_text(json.dumps(results, indent=2, default=str))
     rows: list = []
     for name in names:
