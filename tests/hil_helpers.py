@@ -26,6 +26,38 @@ def free_port(kind=socket.SOCK_STREAM) -> int:
         return s.getsockname()[1]
 
 
+def first_from_plant(port: int, msg_type: str, timeout_s: float,
+                     since: float | None = None) -> float | None:
+    """Connect to a plant's simulator port (TCP on 127.0.0.1) as a flight controller would and
+    wait for its first ``msg_type``; return when it came, in s after ``since`` (a
+    ``time.monotonic()``, default now), or None after ``timeout_s`` from ``since``. The
+    connection is closed after it; a refused or dropped connection is tried again."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    t0 = time.monotonic() if since is None else since
+    end = t0 + timeout_s
+    while time.monotonic() < end:
+        try:
+            sock = socket.create_connection(("127.0.0.1", port), timeout=0.2)
+        except OSError:
+            time.sleep(0.01)
+            continue
+        with sock:
+            sock.settimeout(0.1)
+            while time.monotonic() < end:
+                try:
+                    data = sock.recv(65536)
+                except TimeoutError:
+                    continue
+                if not data:
+                    break
+                if any(m.get_type() == msg_type for m in parser.parse_buffer(data) or []):
+                    return time.monotonic() - t0
+    return None
+
+
 @contextmanager
 def process(args: list[str], env: dict | None = None, log: Path | None = None):
     """Run a console script of the venv; stop it (SIGTERM, then SIGKILL) at exit."""

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.hil_helpers import free_port
+from tests.hil_helpers import first_from_plant, free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -163,33 +163,6 @@ def test_bad_input_is_one_line_and_exit_2(outcomes, case):
     assert needle in lines[0], lines[0]
 
 
-def _first_sensor(port: int, timeout_s: float) -> bool:
-    """Connect to the plant as a flight controller and wait for its first HIL_SENSOR."""
-    from hil.wire import mavlink2
-
-    parser = mavlink2.MAVLink(None)
-    parser.robust_parsing = True
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        try:
-            sock = socket.create_connection(("127.0.0.1", port), timeout=0.2)
-        except OSError:
-            time.sleep(0.05)
-            continue
-        with sock:
-            sock.settimeout(0.2)
-            while time.monotonic() < end:
-                try:
-                    data = sock.recv(65536)
-                except TimeoutError:
-                    continue
-                if not data:
-                    break
-                if any(m.get_type() == "HIL_SENSOR" for m in parser.parse_buffer(data) or []):
-                    return True
-    return False
-
-
 def _wait_for_line(path: Path, text: str, timeout_s: float) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -210,7 +183,8 @@ def test_plant_writes_its_stats_on_a_signal_during_a_run(tmp_path, sig):
              "--stats", str(stats)], stdout=fh, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, env=dict(os.environ, MAVLINK20="1"))  # fmt: skip
         try:
-            assert _first_sensor(port, 120), log.read_text()  # the run has started
+            # the run has started
+            assert first_from_plant(port, "HIL_SENSOR", 120) is not None, log.read_text()
             p.send_signal(sig)
             assert p.wait(10) == 0, log.read_text()
         finally:

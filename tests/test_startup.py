@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from hil.wire import mavlink2
-from tests.hil_helpers import free_port
+from tests.hil_helpers import first_from_plant, free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -33,32 +33,6 @@ def _parser() -> M.MAVLink:
     p = M.MAVLink(None)
     p.robust_parsing = True
     return p
-
-
-def _plant_heartbeat(port: int, t0: float, limit_s: float = 20.0) -> float | None:
-    """Connect to the plant's simulator port as a flight controller would, and return when (s
-    after ``t0``) its first HEARTBEAT came; the connection is closed after it."""
-    parser = _parser()
-    end = t0 + limit_s
-    while time.monotonic() < end:
-        try:
-            sock = socket.create_connection(("127.0.0.1", port), timeout=0.2)
-        except OSError:
-            time.sleep(0.01)
-            continue
-        with sock:
-            sock.settimeout(0.1)
-            while time.monotonic() < end:
-                try:
-                    data = sock.recv(65536)
-                except TimeoutError:
-                    continue
-                if not data:
-                    break
-                for m in parser.parse_buffer(data) or []:
-                    if m.get_type() == "HEARTBEAT":
-                        return time.monotonic() - t0
-    return None
 
 
 class GroundWatcher(threading.Thread):
@@ -176,7 +150,7 @@ def test_cold_start_heartbeats_at_once_refuses_arming_until_ready(tmp_path, pape
             env=env, stdout=fl, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, cwd=tmp_path)
         report: dict = {}
         try:
-            plant_hb = _plant_heartbeat(sim_port, t0)
+            plant_hb = first_from_plant(sim_port, "HEARTBEAT", 20.0, since=t0)
             asyncio.run(_mavsdk_session(sdk_port, report))
         finally:
             watcher.stop.set()
