@@ -256,6 +256,7 @@ PX4_DEFINITIONS = {
     "MPC_Z_VEL_MAX_DN": (REAL32, 0.5, 4.0),
     "NAV_ACC_RAD": (REAL32, 0.05, 200.0),
     "NAV_MC_ALT_RAD": (REAL32, 0.05, 200.0),
+    "RTL_RETURN_ALT": (REAL32, 0.0, INF),  # navigator/rtl_params.yaml
 }
 # where the autopilot differs, and why (params.default_registry's docstring says so too)
 DEVIATIONS = {

@@ -399,7 +399,8 @@ class Autopilot:
         time_boot_ms = int(self.sim_time_s * 1000.0) & 0xFFFFFFFF
         e = self.estimate
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return hb.heartbeat(self.sm.state, self.ready(now), self.sm.failsafe, self.sm.mission)
+            sm = self.sm
+            return hb.heartbeat(sm.state, self.ready(now), sm.failsafe, sm.mission, sm.rtl)
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             return tm.sys_status(self.health.healthy_bits(now), self.ready(now))
         if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:

@@ -9,8 +9,16 @@ command                             answer
                                     0: here); COMMAND_INT: frame 0/5 MSL, 3/6 above home
 21  NAV_LAND                        param5/6 lat/lon (NaN or 0: here)
 17  NAV_LOITER_UNLIM                hold
+20  NAV_RETURN_TO_LAUNCH            return (PX4 AUTO.RTL): climb to RTL_RETURN_ALT above home
+                                    (or keep a higher altitude), fly home, land; in air only
+192 DO_REPOSITION                   hold (AUTO.LOITER) at param5/6 lat/lon (COMMAND_INT x/y
+                                    degE7), param7 altitude MSL whatever the frame (as PX4;
+                                    MAVSDK's goto_location sends AMSL in its default frame),
+                                    param4 yaw rad; NaN (COMMAND_INT: lat/lon 0 or INT32_MAX)
+                                    keeps the setpoint's; param1 speed and param2 flags not
+                                    used (the mode always changes to hold); in air only
 176 DO_SET_MODE                     param1 with bit 1 (custom), PX4 AUTO: LOITER hold,
-                                    TAKEOFF, LAND; any other mode DENIED
+                                    TAKEOFF, LAND, RTL; any other mode DENIED
 511 SET_MESSAGE_INTERVAL            param1 message id, param2 interval us (-1 off, 0 default),
                                     on the link the request came from
 510 GET_MESSAGE_INTERVAL            MESSAGE_INTERVAL
@@ -189,7 +197,25 @@ def _set_mode(ctx: CommandContext, msg: Any) -> CommandReply:
         return _from_outcome(ctx.sm.takeoff(ctx.status))
     if main == Px4MainMode.AUTO and sub == Px4AutoMode.LAND:
         return _from_outcome(ctx.sm.land(ctx.status))
+    if main == Px4MainMode.AUTO and sub == Px4AutoMode.RTL:
+        return _from_outcome(ctx.sm.return_to_launch(ctx.status))
     return CommandReply(DENIED, f"mode main {main} sub {sub} not supported")
+
+
+def _reposition(ctx: CommandContext, msg: Any) -> CommandReply:
+    """DO_REPOSITION as PX4's navigator takes it: lat/lon (both, else the setpoint's), altitude
+    MSL (NaN: the setpoint's), yaw in rad (NaN: the setpoint's); the vehicle then holds there."""
+    p, _, lat, lon = _params(msg)
+    ne, err = _north_east(ctx, lat, lon)
+    if err:
+        return CommandReply(DENIED, err)
+    rel = None
+    if math.isfinite(p[6]):
+        if ctx.home_alt_m is None:
+            return CommandReply(TEMPORARILY_REJECTED, "no home yet")
+        rel = p[6] - ctx.home_alt_m
+    yaw = p[3] if math.isfinite(p[3]) else None
+    return _from_outcome(ctx.sm.reposition(ctx.status, ne, rel, yaw))
 
 
 def _request_message(ctx: CommandContext, msg_id: float, param2: float = 0.0) -> CommandReply:
@@ -246,6 +272,10 @@ def handle_command(ctx: CommandContext, msg: Any) -> CommandReply:
             return _land(ctx, msg)
         if cmd == C.MAV_CMD_NAV_LOITER_UNLIM:
             return _from_outcome(ctx.sm.hold(ctx.status))
+        if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return _from_outcome(ctx.sm.return_to_launch(ctx.status))
+        if cmd == C.MAV_CMD_DO_REPOSITION:
+            return _reposition(ctx, msg)
         if cmd == C.MAV_CMD_DO_SET_MODE:
             return _set_mode(ctx, msg)
         if cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:

@@ -49,6 +49,7 @@ class Px4Mode(IntEnum):
     AUTO_TAKEOFF = Px4MainMode.AUTO << 16 | Px4AutoMode.TAKEOFF << 24
     AUTO_LOITER = Px4MainMode.AUTO << 16 | Px4AutoMode.LOITER << 24
     AUTO_MISSION = Px4MainMode.AUTO << 16 | Px4AutoMode.MISSION << 24
+    AUTO_RTL = Px4MainMode.AUTO << 16 | Px4AutoMode.RTL << 24
     AUTO_LAND = Px4MainMode.AUTO << 16 | Px4AutoMode.LAND << 24
 
 
@@ -62,11 +63,14 @@ def decode_custom_mode(mode: int) -> tuple[int, int]:
     return (mode >> 16) & 0xFF, (mode >> 24) & 0xFF
 
 
-def mode_of_state(state: FlightState, mission: bool = False) -> Px4Mode:
+def mode_of_state(state: FlightState, mission: bool = False, rtl: bool = False) -> Px4Mode:
     """The PX4 mode a ground station sees in each flight state (Hold when idle); Mission
-    whenever mission mode is selected (its take-off and landing included)."""
+    whenever mission mode is selected (its take-off and landing included), Return whenever
+    return mode is (its landing included)."""
     if mission or state is FlightState.MISSION:
         return Px4Mode.AUTO_MISSION
+    if rtl or state is FlightState.RTL:
+        return Px4Mode.AUTO_RTL
     if state is FlightState.TAKING_OFF:
         return Px4Mode.AUTO_TAKEOFF
     if state in (FlightState.LANDING, FlightState.LANDED):
@@ -97,14 +101,19 @@ def system_status(state: FlightState, ready: bool, failsafe: str | None) -> int:
 
 
 def heartbeat(
-    state: FlightState, ready: bool = True, failsafe: str | None = None, mission: bool = False
+    state: FlightState,
+    ready: bool = True,
+    failsafe: str | None = None,
+    mission: bool = False,
+    rtl: bool = False,
 ) -> mavlink2.MAVLink_heartbeat_message:
-    """HEARTBEAT of the autopilot in ``state`` (``mission``: mission mode selected)."""
+    """HEARTBEAT of the autopilot in ``state`` (``mission``, ``rtl``: mission or return mode
+    selected)."""
     return mavlink2.MAVLink_heartbeat_message(
         MAV_TYPE,
         mavlink2.MAV_AUTOPILOT_PX4,
         base_mode(state is not FlightState.DISARMED),
-        int(mode_of_state(state, mission)),
+        int(mode_of_state(state, mission, rtl)),
         system_status(state, ready, failsafe),
         3,
     )

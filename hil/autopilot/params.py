@@ -125,7 +125,9 @@ def default_registry() -> ParamRegistry:
     holds them against PX4's definitions). Deviations: COM_DL_LOSS_T is INT32 in PX4 (5-300 s)
     and REAL32 from 1 s here (the tests cut links for a second); COM_DLL_HOLD_T is the
     saucer's (PX4 chooses the action with NAV_DLL_ACT); NAV_ACC_RAD defaults to 1.5 m (PX4:
-    10 m), the saucer's missions being small."""
+    10 m), the saucer's missions being small. RTL_RETURN_ALT has PX4's default (60 m) and
+    minimum (0 m); PX4 gives it no maximum and the registry needs one: 1000 m, the highest hold
+    point of the state machine."""
     reg = ParamRegistry()
     reg.register_all(
         [
@@ -150,6 +152,8 @@ def default_registry() -> ParamRegistry:
                     "acceptance radius of a mission item that gives none (m)"),
             Tunable("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0,
                     "vertical acceptance radius of mission items (m)"),
+            Tunable("RTL_RETURN_ALT", 60.0, 0.0, 1000.0,
+                    "return altitude above home; the vehicle climbs to it unless higher (m)"),
         ]
     )  # fmt: skip
     return reg

@@ -14,6 +14,17 @@
   take-off and land commands, the failsafes and touchdown leave mission mode (MISSION -> HOVER
   on hold: the mission is paused where the vehicle is).
 
+* Return (``return_to_launch``, PX4's AUTO.RTL and NAV_RETURN_TO_LAUNCH): RTL climbs over the
+  current point to RTL_RETURN_ALT above home (or keeps the altitude if higher), then moves the
+  hold point to over home; within NAV_ACC_RAD of it the landing starts there (LANDING with
+  ``rtl`` set, so the mode stays AUTO.RTL until touchdown). PX4's return cone (RTL_CONE_ANG)
+  and its descent to RTL_DESCEND_ALT with RTL_LAND_DELAY are not flown: the saucer returns at
+  RTL_RETURN_ALT and lands straight down from it (as PX4 with RTL_CONE_ANG 0 and
+  RTL_DESCEND_ALT at or above RTL_RETURN_ALT).
+* Reposition (``reposition``, PX4's DO_REPOSITION, "Go to location"): in the air the vehicle
+  holds (HOVER, PX4's AUTO.LOITER) at the new point; a field not given keeps the current
+  setpoint's value; on the ground DENIED.
+
 * Arming needs a healthy estimator and sensors (``Status.ready``), else TEMPORARILY_REJECTED.
 * MAVSDK never sends a disarm after landing: LANDED disarms by itself after COM_DISARM_LAND;
   ARMED without a take-off disarms after COM_DISARM_PRFLT (0 = never).
@@ -54,6 +65,8 @@ TOUCHDOWN_SPEED = 0.25  # ... and slower than this vertically (m/s) ...
 TOUCHDOWN_TIME_S = 1.0  # ... for this long: landed
 LAND_TARGET_BELOW_M = 1.0  # landing target under the ground, so the descent ends on contact
 MAX_TARGET_DISTANCE_M = 1000.0  # a take-off or land point farther than this is refused
+MIN_HOLD_ALT_M = 0.5  # a reposition below this above home is refused (it would land)
+MAX_HOLD_ALT_M = 1000.0
 DEFAULT_MAX_SPEED = 3.0  # m/s, horizontal speed limit outside missions (the law's default)
 
 
@@ -65,6 +78,7 @@ class FlightState(Enum):
     TAKING_OFF = "taking_off"
     HOVER = "hover"  # holding a point
     MISSION = "mission"  # flying a mission: the mission executor moves the hold point
+    RTL = "rtl"  # returning: climbing to the return altitude, then flying to over home
     LANDING = "landing"
     LANDED = "landed"  # touched down, armed, disarming soon
 
@@ -75,15 +89,16 @@ class FlightState(Enum):
 
 # The members as module constants: reading an attribute of an Enum class is slow (about 0.3 us
 # on Python 3.11) and the state machine reads several at every control step.
-_DISARMED, _ARMED, _TAKING_OFF, _HOVER, _MISSION, _LANDING, _LANDED = (
+_DISARMED, _ARMED, _TAKING_OFF, _HOVER, _MISSION, _RTL, _LANDING, _LANDED = (
     FlightState.DISARMED, FlightState.ARMED, FlightState.TAKING_OFF, FlightState.HOVER,
-    FlightState.MISSION, FlightState.LANDING, FlightState.LANDED,
+    FlightState.MISSION, FlightState.RTL, FlightState.LANDING, FlightState.LANDED,
 )  # fmt: skip
-_IN_AIR = (_TAKING_OFF, _HOVER, _MISSION, _LANDING)
+_IN_AIR = (_TAKING_OFF, _HOVER, _MISSION, _RTL, _LANDING)
 _LANDED_STATE = {
     _TAKING_OFF: mavlink2.MAV_LANDED_STATE_TAKEOFF,
     _HOVER: mavlink2.MAV_LANDED_STATE_IN_AIR,
     _MISSION: mavlink2.MAV_LANDED_STATE_IN_AIR,
+    _RTL: mavlink2.MAV_LANDED_STATE_IN_AIR,
     _LANDING: mavlink2.MAV_LANDED_STATE_LANDING,
 }
 
@@ -149,7 +164,8 @@ class FlightStateMachine:
 
     ``params`` gives MIS_TAKEOFF_ALT, COM_DL_LOSS_T, COM_DLL_HOLD_T, COM_DISARM_LAND,
     COM_DISARM_PRFLT, MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_Z_V_AUTO_UP, MPC_Z_V_AUTO_DN (the
-    rates of the autonomous modes, each within MPC_Z_VEL_MAX_UP / MPC_Z_VEL_MAX_DN).
+    rates of the autonomous modes, each within MPC_Z_VEL_MAX_UP / MPC_Z_VEL_MAX_DN),
+    RTL_RETURN_ALT and NAV_ACC_RAD (return).
     """
 
     params: Params
@@ -159,6 +175,8 @@ class FlightStateMachine:
     history: list[Transition] = field(default_factory=list)
     failsafe: str | None = None
     mission: bool = False  # mission mode selected (PX4 AUTO.MISSION)
+    rtl: bool = False  # return mode selected (PX4 AUTO.RTL), its landing included
+    _rtl_climbing: bool = False
     _mission_speed: float = DEFAULT_MAX_SPEED
     _since: float = 0.0
     _point: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -200,7 +218,7 @@ class FlightStateMachine:
         of the hold point: read it, do not write it)."""
         p = self.params
         state = self.state
-        speed = DEFAULT_MAX_SPEED
+        speed = DEFAULT_MAX_SPEED  # (also the return's: PX4's RTL flies at its cruise speed)
         if state not in _IN_AIR:
             return None
         # PX4's autonomous rates, within its absolute maxima (each of these is one of the
@@ -259,7 +277,7 @@ class FlightStateMachine:
         or over ``north_east`` (m)."""
         if not self.armed:
             return Outcome(DENIED, "not armed")
-        if self.state in (_HOVER, _MISSION, _LANDING):
+        if self.state in (_HOVER, _MISSION, _RTL, _LANDING):
             return Outcome(DENIED, f"already flying ({self.state.value})")
         if not status.ready or status.pos_ned is None:
             return Outcome(TEMPORARILY_REJECTED, "estimator not ready")
@@ -280,6 +298,7 @@ class FlightStateMachine:
     def land(self, status: Status, north_east: tuple[float, float] | None = None) -> Outcome:
         """Descend to touchdown at the current point (or ``north_east``)."""
         self.mission = False
+        self.rtl = False
         if not self.armed:
             return Outcome(DENIED, "not flying")
         if self.state in (_LANDING, _LANDED):
@@ -299,11 +318,76 @@ class FlightStateMachine:
         self.failsafe = None if self.failsafe == "link lost" else self.failsafe
         self._link_lost_at = None
         self.mission = False
-        if self.state in (_TAKING_OFF, _LANDING, _MISSION):
+        if self.state in (_TAKING_OFF, _LANDING, _MISSION, _RTL):
             if status.pos_ned is None:
                 return Outcome(TEMPORARILY_REJECTED, "no position estimate")
             self._point = np.array(status.pos_ned, dtype=float)
             self._go(_HOVER, status.time_s, "hold command")
+        return Outcome(ACCEPTED)
+
+    # ------------------------------------------------------------------ return and reposition
+
+    def return_to_launch(self, status: Status) -> Outcome:
+        """Return (PX4 AUTO.RTL): climb over the current point to RTL_RETURN_ALT above home
+        (the current altitude if higher), fly to over home, land there. In the air only."""
+        if self.state is _LANDING and self.rtl:
+            return Outcome(ACCEPTED, "already returning (landing)")
+        if self.state is _RTL:
+            return Outcome(ACCEPTED, "already returning")
+        if not self.state.in_air:
+            return Outcome(DENIED, f"not flying ({self.state.value}): return needs to be in air")
+        if status.pos_ned is None:
+            return Outcome(TEMPORARILY_REJECTED, "no position estimate")
+        alt = max(self.altitude(status.pos_ned), self.params.get("RTL_RETURN_ALT"))
+        self._point = np.array(
+            [float(status.pos_ned[0]), float(status.pos_ned[1]), self.home_ned[2] - alt]
+        )
+        self._rtl_climbing = True
+        self.mission = False
+        self.failsafe = None if self.failsafe == "link lost" else self.failsafe
+        self._link_lost_at = None
+        self._go(_RTL, status.time_s, f"return at {alt:.2f} m above home")
+        self.rtl = True
+        return Outcome(ACCEPTED)
+
+    def reposition(
+        self,
+        status: Status,
+        north_east: tuple[float, float] | None = None,
+        altitude_m: float | None = None,
+        yaw: float | None = None,
+    ) -> Outcome:
+        """Hold (HOVER, PX4 AUTO.LOITER) at a new point: ``north_east`` (m), ``altitude_m``
+        above home (m), ``yaw`` (rad); each None keeps the current setpoint's value (while
+        landing, the current position's). In the air only."""
+        if not self.state.in_air:
+            return Outcome(DENIED, f"not flying ({self.state.value}): take off first")
+        if status.pos_ned is None:
+            return Outcome(TEMPORARILY_REJECTED, "no position estimate")
+        here = status.pos_ned if self.state is _LANDING else self._point
+        if north_east is None:
+            north_east = (float(here[0]), float(here[1]))
+        point = self._horizontal(status, north_east)
+        if point is None:
+            return Outcome(DENIED, "reposition point too far or not finite")
+        if altitude_m is None:
+            altitude_m = self.altitude(here)
+        if not math.isfinite(altitude_m) or not MIN_HOLD_ALT_M <= altitude_m <= MAX_HOLD_ALT_M:
+            return Outcome(DENIED, f"reposition altitude {altitude_m:.2f} m above home out of "
+                                   f"range [{MIN_HOLD_ALT_M:g}, {MAX_HOLD_ALT_M:g}]")  # fmt: skip
+        if yaw is not None and not math.isfinite(yaw):
+            return Outcome(DENIED, "reposition yaw not finite")
+        self._point = np.array([point[0], point[1], self.home_ned[2] - altitude_m])
+        if yaw is not None:
+            self._yaw = math.remainder(float(yaw), math.tau)
+        self.mission = False
+        self.failsafe = None if self.failsafe == "link lost" else self.failsafe
+        self._link_lost_at = None
+        reason = f"reposition to {point[0]:.2f} {point[1]:.2f} m at {altitude_m:.2f} m"
+        if self.state is _HOVER:
+            log.info(reason)
+        else:
+            self._go(_HOVER, status.time_s, reason)
         return Outcome(ACCEPTED)
 
     # ------------------------------------------------------------------ mission mode
@@ -321,7 +405,7 @@ class FlightStateMachine:
         self.mission = True
         self.failsafe = None if self.failsafe == "link lost" else self.failsafe
         self._link_lost_at = None
-        if self.state in (_HOVER, _LANDING):
+        if self.state in (_HOVER, _RTL, _LANDING):
             self._go(_MISSION, status.time_s, "mission start")
         return Outcome(ACCEPTED)
 
@@ -373,6 +457,7 @@ class FlightStateMachine:
             if self.state is not _LANDING:
                 self.failsafe = "estimator"
                 self.mission = False
+                self.rtl = False
                 point = self._point[:2] if status.pos_ned is None else status.pos_ned[:2]
                 self._start_landing(t, point, "failsafe: estimator not healthy")
             return
@@ -384,6 +469,8 @@ class FlightStateMachine:
             if alt >= self.altitude(self._point) - TAKEOFF_TOLERANCE_M:
                 nxt = _MISSION if self.mission else _HOVER
                 self._go(nxt, t, f"take-off altitude reached ({alt:.2f} m)")
+        elif state is _RTL:
+            self._return(status)
         elif state is _LANDING:
             alt = self.altitude(status.pos_ned)
             vz = abs(float(status.vel_ned[2])) if status.vel_ned is not None else 0.0
@@ -394,6 +481,19 @@ class FlightStateMachine:
                     self._go(_LANDED, t, f"touchdown ({alt:.2f} m)")
             else:
                 self._touchdown_since = None
+
+    def _return(self, status: Status) -> None:
+        pos, t = status.pos_ned, status.time_s
+        if self._rtl_climbing:
+            if self.altitude(pos) >= self.altitude(self._point) - TAKEOFF_TOLERANCE_M:
+                self._rtl_climbing = False
+                self._point = np.array([self.home_ned[0], self.home_ned[1], self._point[2]])
+                log.info("return: at %.2f m, flying home", self.altitude(pos))
+        elif math.hypot(pos[0] - self.home_ned[0], pos[1] - self.home_ned[1]) <= self.params.get(
+            "NAV_ACC_RAD"
+        ):
+            self._start_landing(t, self.home_ned[:2], "return: over home, landing")
+            self.rtl = True
 
     def _check_link(self, status: Status) -> None:
         silence = status.gcs_silence_s
@@ -440,6 +540,8 @@ class FlightStateMachine:
         self._since = t
         if new in (_HOVER, _LANDED, _DISARMED):
             self.mission = False
+        if new is not _RTL:
+            self.rtl = False
         if new is _DISARMED:
             self.failsafe = None
             self._link_lost_at = None
