@@ -257,6 +257,12 @@ PX4_DEFINITIONS = {
     "NAV_ACC_RAD": (REAL32, 0.05, 200.0),
     "NAV_MC_ALT_RAD": (REAL32, 0.05, 200.0),
     "RTL_RETURN_ALT": (REAL32, 0.0, INF),  # navigator/rtl_params.yaml
+    "MPC_VEL_MANUAL": (REAL32, 3.0, 20.0),  # multicopter_position_control params, 10 m/s
+    "MPC_HOLD_DZ": (REAL32, 0.0, 1.0),  # default 0.1
+    "MPC_HOLD_MAX_XY": (REAL32, 0.0, 3.0),  # default 0.8 m/s
+    "MPC_MAN_Y_MAX": (REAL32, 0.0, 400.0),  # default 150 deg/s
+    "COM_RC_LOSS_T": (REAL32, 0.0, 35.0),  # commander_params.c, default 0.5 s
+    "COM_FAIL_ACT_T": (REAL32, 0.0, 25.0),  # commander_params.c, default 5 s
 }
 # where the autopilot differs, and why (params.default_registry's docstring says so too)
 DEVIATIONS = {

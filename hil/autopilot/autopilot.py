@@ -20,6 +20,7 @@ import numpy as np
 from hil.autopilot import heartbeat as hb
 from hil.autopilot import telemetry as tm
 from hil.autopilot.commands import CommandContext, handle_command
+from hil.autopilot.manual import ManualControl, manual_heartbeat
 from hil.autopilot.mission import MISSION_MESSAGES, MissionManager
 from hil.autopilot.params import ParamProtocol, ParamRegistry, default_registry
 from hil.autopilot.rate_limit import ReportLimiter
@@ -101,6 +102,7 @@ class Autopilot:
         self.health = health or tm.SensorHealth()
         self.sm = FlightStateMachine(self.params, on_transition=self._on_transition)
         self.mission = MissionManager(self)
+        self.manual = ManualControl(self.sm, self.statustext)  # POSCTL, ALTCTL
         self.links = [
             GcsLink(
                 url if isinstance(url, Link) else  # hil-fc hands over the links it booted on
@@ -192,6 +194,7 @@ class Autopilot:
         status = self.status(now)
         self.sm.update(status)
         self.mission.update(status)
+        self.manual.update(status, time.monotonic() if now is None else now)
         return status
 
     def step(self, now: float | None = None) -> None:
@@ -332,6 +335,7 @@ class Autopilot:
                 build=lambda msg_id: self.build(msg_id, now),
                 to_ned=self._to_ned,
                 home_alt_m=None if self.home is None else self.home.alt_m,
+                manual=self.manual,
             )
             reply = self.mission.command(ctx.status, msg) or handle_command(ctx, msg)
             ack = M.MAVLink_command_ack_message(
@@ -348,6 +352,9 @@ class Autopilot:
                                     statustext=not quiet, now=now)  # fmt: skip
             elif self._accepted_logs.allow((id(gl), msg.command), now) is not None:
                 log.info("command %d accepted %s", msg.command, reply.reason)
+        elif kind == "MANUAL_CONTROL":
+            if msg.target in (0, SYSID):
+                self.manual.on_input(msg, now)
         elif kind in MISSION_MESSAGES:
             if not self._for_us(msg):
                 self.counts["not_for_us"] += 1
@@ -400,6 +407,8 @@ class Autopilot:
         e = self.estimate
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             sm = self.sm
+            if sm.manual is not None:
+                return manual_heartbeat(sm, self.ready(now))
             return hb.heartbeat(sm.state, self.ready(now), sm.failsafe, sm.mission, sm.rtl)
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             return tm.sys_status(self.health.healthy_bits(now), self.ready(now))

@@ -79,6 +79,7 @@ class CommandContext:
     build: Callable[[int], Any]
     to_ned: Callable[[float, float], tuple[float, float] | None]
     home_alt_m: float | None
+    manual: Any = None  # hil.autopilot.manual.ManualControl (DO_SET_MODE POSCTL, ALTCTL)
 
     def params_get(self, name: str) -> float:
         """A parameter's value."""
@@ -199,6 +200,9 @@ def _set_mode(ctx: CommandContext, msg: Any) -> CommandReply:
         return _from_outcome(ctx.sm.land(ctx.status))
     if main == Px4MainMode.AUTO and sub == Px4AutoMode.RTL:
         return _from_outcome(ctx.sm.return_to_launch(ctx.status))
+    if main in (Px4MainMode.POSCTL, Px4MainMode.ALTCTL) and ctx.manual is not None:
+        mode = "posctl" if main == Px4MainMode.POSCTL else "altctl"
+        return _from_outcome(ctx.manual.select(mode, ctx.status))
     return CommandReply(DENIED, f"mode main {main} sub {sub} not supported")
 
 

@@ -154,6 +154,15 @@ def default_registry() -> ParamRegistry:
                     "vertical acceptance radius of mission items (m)"),
             Tunable("RTL_RETURN_ALT", 60.0, 0.0, 1000.0,
                     "return altitude above home; the vehicle climbs to it unless higher (m)"),
+            Tunable("MPC_VEL_MANUAL", 10.0, 3.0, 20.0, "Position mode: full-stick speed (m/s)"),
+            Tunable("MPC_HOLD_DZ", 0.1, 0.0, 1.0, "stick deadzone of POSCTL/ALTCTL (0..1)"),
+            Tunable("MPC_HOLD_MAX_XY", 0.8, 0.0, 3.0,
+                    "Position mode: speed below which a centred stick locks the point (m/s)"),
+            Tunable("MPC_MAN_Y_MAX", 150.0, 0.0, 400.0, "full-stick yaw rate (deg/s)"),
+            Tunable("COM_RC_LOSS_T", 0.5, 0.0, 35.0,
+                    "MANUAL_CONTROL silence before manual control is lost (s)"),
+            Tunable("COM_FAIL_ACT_T", 5.0, 0.0, 25.0,
+                    "hold before a failsafe action (manual-control loss: Return) (s)"),
         ]
     )  # fmt: skip
     return reg

@@ -25,6 +25,10 @@
   holds (HOVER, PX4's AUTO.LOITER) at the new point; a field not given keeps the current
   setpoint's value; on the ground DENIED.
 
+* Position and Altitude (``start_manual``, PX4's POSCTL and ALTCTL): HOVER with ``manual``
+  set; ``hil.autopilot.manual`` moves the hold point from the sticks (``set_manual_point``)
+  and flies PX4's manual-control-loss failsafe. Any transition, hold or reposition leaves it.
+
 * Arming needs a healthy estimator and sensors (``Status.ready``), else TEMPORARILY_REJECTED.
 * MAVSDK never sends a disarm after landing: LANDED disarms by itself after COM_DISARM_LAND;
   ARMED without a take-off disarms after COM_DISARM_PRFLT (0 = never).
@@ -176,6 +180,8 @@ class FlightStateMachine:
     failsafe: str | None = None
     mission: bool = False  # mission mode selected (PX4 AUTO.MISSION)
     rtl: bool = False  # return mode selected (PX4 AUTO.RTL), its landing included
+    manual: str | None = None  # "posctl" / "altctl" selected (hil.autopilot.manual)
+    _manual_limits: tuple[float, float, float] | None = None  # speed, climb, descent (m/s)
     _rtl_climbing: bool = False
     _mission_speed: float = DEFAULT_MAX_SPEED
     _since: float = 0.0
@@ -231,6 +237,8 @@ class FlightStateMachine:
             down = p.get("MPC_LAND_SPEED")
         elif state is _MISSION:
             speed = max(DEFAULT_MAX_SPEED, self._mission_speed)
+        if self.manual is not None and self._manual_limits is not None:
+            speed, up, down = self._manual_limits  # the sticks' (hil.autopilot.manual)
         up = up if up <= up_max else up_max
         down = down if down <= down_max else down_max
         point, yaw = self._point, self._yaw
@@ -318,6 +326,9 @@ class FlightStateMachine:
         self.failsafe = None if self.failsafe == "link lost" else self.failsafe
         self._link_lost_at = None
         self.mission = False
+        if self.manual is not None and status.pos_ned is not None:  # POSCTL/ALTCTL: hold here
+            self.manual = None
+            self._point = np.array(status.pos_ned, dtype=float)
         if self.state in (_TAKING_OFF, _LANDING, _MISSION, _RTL):
             if status.pos_ned is None:
                 return Outcome(TEMPORARILY_REJECTED, "no position estimate")
@@ -383,12 +394,34 @@ class FlightStateMachine:
         self.mission = False
         self.failsafe = None if self.failsafe == "link lost" else self.failsafe
         self._link_lost_at = None
+        self.manual = None
         reason = f"reposition to {point[0]:.2f} {point[1]:.2f} m at {altitude_m:.2f} m"
         if self.state is _HOVER:
             log.info(reason)
         else:
             self._go(_HOVER, status.time_s, reason)
         return Outcome(ACCEPTED)
+
+    # ------------------------------------------------------------------ manual modes
+
+    def start_manual(self, mode: str, status: Status) -> None:
+        """Select POSCTL or ALTCTL (``mode`` "posctl" or "altctl"; hil.autopilot.manual checked
+        that it may): HOVER at the current position with ``manual`` set."""
+        self._point = np.array(status.pos_ned, dtype=float)
+        self._manual_limits = None
+        self.failsafe = None if self.failsafe == "link lost" else self.failsafe
+        self._link_lost_at = None
+        self._go(_HOVER, status.time_s, f"{mode} (manual control)")
+        self.manual = mode
+
+    def set_manual_point(self, pos_ned: np.ndarray, yaw: float, speed: float, climb: float,
+                         descent: float) -> None:
+        """The sticks' hold point (NED, m), yaw (rad), horizontal speed, climb and descent
+        limits (m/s); only in POSCTL or ALTCTL."""
+        if self.manual is not None and self.state is _HOVER:
+            self._point = np.array(pos_ned, dtype=float)
+            self._yaw = float(yaw)
+            self._manual_limits = (float(speed), float(climb), float(descent))
 
     # ------------------------------------------------------------------ mission mode
 
@@ -538,6 +571,7 @@ class FlightStateMachine:
         old = self.state
         self.state = new
         self._since = t
+        self.manual = None  # any transition leaves POSCTL/ALTCTL (start_manual sets it after)
         if new in (_HOVER, _LANDED, _DISARMED):
             self.mission = False
         if new is not _RTL:
