@@ -263,11 +263,13 @@ PX4_DEFINITIONS = {
     "MPC_MAN_Y_MAX": (REAL32, 0.0, 400.0),  # default 150 deg/s
     "COM_RC_LOSS_T": (REAL32, 0.0, 35.0),  # commander_params.c, default 0.5 s
     "COM_FAIL_ACT_T": (REAL32, 0.0, 25.0),  # commander_params.c, default 5 s
+    "COM_OF_LOSS_T": (REAL32, 0.0, 60.0),  # commander_params.c, default 1.0 s
 }
 # where the autopilot differs, and why (params.default_registry's docstring says so too)
 DEVIATIONS = {
     "COM_DL_LOSS_T": "REAL32 from 1 s: the tests cut a ground link for a second",
     "COM_DLL_HOLD_T": "the saucer's own: hold time before landing after a link loss",
+    "COM_OBL_RC_ACT": "INT32 in PX4 (0 Position .. 7 Disarm); REAL32 0-5 here, no Terminate/Disarm",
 }
 PX4_PREFIXES = ("COM_", "MPC_", "NAV_", "MIS_", "RTL_", "SYS_", "MC_", "EKF2_", "CA_")
 

@@ -22,6 +22,7 @@ from hil.autopilot import telemetry as tm
 from hil.autopilot.commands import CommandContext, handle_command
 from hil.autopilot.manual import ManualControl, manual_heartbeat
 from hil.autopilot.mission import MISSION_MESSAGES, MissionManager
+from hil.autopilot.offboard import OFFBOARD_MESSAGES, Offboard, parse_setpoint
 from hil.autopilot.params import ParamProtocol, ParamRegistry, default_registry
 from hil.autopilot.rate_limit import ReportLimiter
 from hil.autopilot.state_machine import FlightState, FlightStateMachine, Status, Transition
@@ -103,6 +104,7 @@ class Autopilot:
         self.sm = FlightStateMachine(self.params, on_transition=self._on_transition)
         self.mission = MissionManager(self)
         self.manual = ManualControl(self.sm, self.statustext)  # POSCTL, ALTCTL
+        self.offboard = Offboard(self.sm)
         self.links = [
             GcsLink(
                 url if isinstance(url, Link) else  # hil-fc hands over the links it booted on
@@ -195,6 +197,9 @@ class Autopilot:
         self.sm.update(status)
         self.mission.update(status)
         self.manual.update(status, time.monotonic() if now is None else now)
+        lost = self.offboard.update(status)
+        if lost is not None:
+            self.statustext(M.MAV_SEVERITY_CRITICAL, lost)
         return status
 
     def step(self, now: float | None = None) -> None:
@@ -336,6 +341,7 @@ class Autopilot:
                 to_ned=self._to_ned,
                 home_alt_m=None if self.home is None else self.home.alt_m,
                 manual=self.manual,
+                offboard=self.offboard,
             )
             reply = self.mission.command(ctx.status, msg) or handle_command(ctx, msg)
             ack = M.MAVLink_command_ack_message(
@@ -352,6 +358,8 @@ class Autopilot:
                                     statustext=not quiet, now=now)  # fmt: skip
             elif self._accepted_logs.allow((id(gl), msg.command), now) is not None:
                 log.info("command %d accepted %s", msg.command, reply.reason)
+        elif kind in OFFBOARD_MESSAGES:
+            self._offboard_setpoint(gl, msg, now)
         elif kind == "MANUAL_CONTROL":
             if msg.target in (0, SYSID):
                 self.manual.on_input(msg, now)
@@ -375,6 +383,17 @@ class Autopilot:
             else:
                 for out in answers:
                     gl.link.send(out)
+
+    def _offboard_setpoint(self, gl: GcsLink, msg: Any, now: float) -> None:
+        if not self._for_us(msg):
+            self.counts["not_for_us"] += 1
+            return
+        home = None if self.home is None else (float(self.home_ned[2]), self.home.alt_m)
+        sp = parse_setpoint(msg, self._to_ned if self.origin is not None else None, home)
+        if isinstance(sp, str):
+            self.report_refusal(gl, "offboard", f"{msg.get_type()} refused: {sp}", now=now)
+            return
+        self.offboard.receive(sp, self.sim_time_s)
 
     def _to_ned(self, lat: float, lon: float) -> tuple[float, float] | None:
         if self.origin is None:
@@ -409,7 +428,8 @@ class Autopilot:
             sm = self.sm
             if sm.manual is not None:
                 return manual_heartbeat(sm, self.ready(now))
-            return hb.heartbeat(sm.state, self.ready(now), sm.failsafe, sm.mission, sm.rtl)
+            return hb.heartbeat(sm.state, self.ready(now), sm.failsafe, sm.mission, sm.rtl,
+                                sm.offboard)
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             return tm.sys_status(self.health.healthy_bits(now), self.ready(now))
         if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:

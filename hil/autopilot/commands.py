@@ -18,7 +18,9 @@ command                             answer
                                     keeps the setpoint's; param1 speed and param2 flags not
                                     used (the mode always changes to hold); in air only
 176 DO_SET_MODE                     param1 with bit 1 (custom), PX4 AUTO: LOITER hold,
-                                    TAKEOFF, LAND, RTL; any other mode DENIED
+                                    TAKEOFF, LAND, RTL; OFFBOARD (6) in air after a
+                                    setpoint within COM_OF_LOSS_T (hil.autopilot.offboard);
+                                    any other mode DENIED
 511 SET_MESSAGE_INTERVAL            param1 message id, param2 interval us (-1 off, 0 default),
                                     on the link the request came from
 510 GET_MESSAGE_INTERVAL            MESSAGE_INTERVAL
@@ -80,6 +82,7 @@ class CommandContext:
     to_ned: Callable[[float, float], tuple[float, float] | None]
     home_alt_m: float | None
     manual: Any = None  # hil.autopilot.manual.ManualControl (DO_SET_MODE POSCTL, ALTCTL)
+    offboard: Any = None  # hil.autopilot.offboard.Offboard (DO_SET_MODE OFFBOARD), if any
 
     def params_get(self, name: str) -> float:
         """A parameter's value."""
@@ -203,6 +206,8 @@ def _set_mode(ctx: CommandContext, msg: Any) -> CommandReply:
     if main in (Px4MainMode.POSCTL, Px4MainMode.ALTCTL) and ctx.manual is not None:
         mode = "posctl" if main == Px4MainMode.POSCTL else "altctl"
         return _from_outcome(ctx.manual.select(mode, ctx.status))
+    if main == Px4MainMode.OFFBOARD and ctx.offboard is not None:
+        return _from_outcome(ctx.offboard.start(ctx.status))
     return CommandReply(DENIED, f"mode main {main} sub {sub} not supported")
 
 

@@ -51,6 +51,7 @@ class Px4Mode(IntEnum):
     AUTO_MISSION = Px4MainMode.AUTO << 16 | Px4AutoMode.MISSION << 24
     AUTO_RTL = Px4MainMode.AUTO << 16 | Px4AutoMode.RTL << 24
     AUTO_LAND = Px4MainMode.AUTO << 16 | Px4AutoMode.LAND << 24
+    OFFBOARD = Px4MainMode.OFFBOARD << 16
 
 
 def custom_mode(main: int, sub: int = 0) -> int:
@@ -63,10 +64,14 @@ def decode_custom_mode(mode: int) -> tuple[int, int]:
     return (mode >> 16) & 0xFF, (mode >> 24) & 0xFF
 
 
-def mode_of_state(state: FlightState, mission: bool = False, rtl: bool = False) -> Px4Mode:
+def mode_of_state(
+    state: FlightState, mission: bool = False, rtl: bool = False, offboard: bool = False
+) -> Px4Mode:
     """The PX4 mode a ground station sees in each flight state (Hold when idle); Mission
     whenever mission mode is selected (its take-off and landing included), Return whenever
-    return mode is (its landing included)."""
+    return mode is (its landing included), Offboard while offboard is."""
+    if offboard:
+        return Px4Mode.OFFBOARD
     if mission or state is FlightState.MISSION:
         return Px4Mode.AUTO_MISSION
     if rtl or state is FlightState.RTL:
@@ -106,6 +111,7 @@ def heartbeat(
     failsafe: str | None = None,
     mission: bool = False,
     rtl: bool = False,
+    offboard: bool = False,
 ) -> mavlink2.MAVLink_heartbeat_message:
     """HEARTBEAT of the autopilot in ``state`` (``mission``, ``rtl``: mission or return mode
     selected)."""
@@ -113,7 +119,7 @@ def heartbeat(
         MAV_TYPE,
         mavlink2.MAV_AUTOPILOT_PX4,
         base_mode(state is not FlightState.DISARMED),
-        int(mode_of_state(state, mission, rtl)),
+        int(mode_of_state(state, mission, rtl, offboard)),
         system_status(state, ready, failsafe),
         3,
     )

@@ -127,7 +127,9 @@ def default_registry() -> ParamRegistry:
     saucer's (PX4 chooses the action with NAV_DLL_ACT); NAV_ACC_RAD defaults to 1.5 m (PX4:
     10 m), the saucer's missions being small. RTL_RETURN_ALT has PX4's default (60 m) and
     minimum (0 m); PX4 gives it no maximum and the registry needs one: 1000 m, the highest hold
-    point of the state machine."""
+    point of the state machine. COM_OF_LOSS_T is PX4's (REAL32, 1 s, 0-60 s); COM_OBL_RC_ACT is
+    INT32 in PX4 (values -1..7 or 0..7 by version) and REAL32 0-5 here: Terminate (6) and Disarm
+    (7) are not offered."""
     reg = ParamRegistry()
     reg.register_all(
         [
@@ -163,6 +165,11 @@ def default_registry() -> ParamRegistry:
                     "MANUAL_CONTROL silence before manual control is lost (s)"),
             Tunable("COM_FAIL_ACT_T", 5.0, 0.0, 25.0,
                     "hold before a failsafe action (manual-control loss: Return) (s)"),
+            Tunable("COM_OF_LOSS_T", 1.0, 0.0, 60.0,
+                    "offboard setpoint silence before the offboard-loss failsafe (s)"),
+            Tunable("COM_OBL_RC_ACT", 0.0, 0.0, 5.0,
+                    "offboard-loss action: 0 position, 1 altitude, 2 manual, 5 hold (all hold "
+                    "here), 3 return, 4 land"),
         ]
     )  # fmt: skip
     return reg

@@ -182,6 +182,7 @@ class FlightStateMachine:
     rtl: bool = False  # return mode selected (PX4 AUTO.RTL), its landing included
     manual: str | None = None  # "posctl" / "altctl" selected (hil.autopilot.manual)
     _manual_limits: tuple[float, float, float] | None = None  # speed, climb, descent (m/s)
+    offboard: bool = False  # OFFBOARD selected (hil.autopilot.offboard moves the hold point)
     _rtl_climbing: bool = False
     _mission_speed: float = DEFAULT_MAX_SPEED
     _since: float = 0.0
@@ -326,6 +327,10 @@ class FlightStateMachine:
         self.failsafe = None if self.failsafe == "link lost" else self.failsafe
         self._link_lost_at = None
         self.mission = False
+        if self.offboard and status.pos_ned is not None:  # OFFBOARD -> hold where it is
+            self.offboard = False
+            self._point = np.array(status.pos_ned, dtype=float)
+            log.info("offboard: holding")
         if self.manual is not None and status.pos_ned is not None:  # POSCTL/ALTCTL: hold here
             self.manual = None
             self._point = np.array(status.pos_ned, dtype=float)
@@ -392,6 +397,7 @@ class FlightStateMachine:
         if yaw is not None:
             self._yaw = math.remainder(float(yaw), math.tau)
         self.mission = False
+        self.offboard = False
         self.failsafe = None if self.failsafe == "link lost" else self.failsafe
         self._link_lost_at = None
         self.manual = None
@@ -401,6 +407,30 @@ class FlightStateMachine:
         else:
             self._go(_HOVER, status.time_s, reason)
         return Outcome(ACCEPTED)
+
+    # ------------------------------------------------------------------ offboard
+
+    def enter_offboard(self, status: Status) -> Outcome:
+        """Select OFFBOARD (the caller checked the setpoints): HOVER with ``offboard`` set, the
+        hold point then moved by :meth:`set_offboard_point`. In the air, not landing."""
+        if not self.state.in_air or self.state is _LANDING:
+            return Outcome(DENIED, f"not flying ({self.state.value}): offboard needs to be in air")
+        if self.state is not _HOVER:
+            self._point = np.array(status.pos_ned, dtype=float)
+            self._go(_HOVER, status.time_s, "offboard")
+        self.mission = False
+        self.failsafe = None if self.failsafe == "link lost" else self.failsafe
+        self._link_lost_at = None
+        self.manual = None  # (POSCTL/ALTCTL from HOVER: no transition clears it)
+        self.offboard = True
+        log.info("offboard at t=%.3f s", status.time_s)
+        return Outcome(ACCEPTED)
+
+    def set_offboard_point(self, pos_ned: np.ndarray, yaw: float) -> None:
+        """The offboard hold point (NED, m) and yaw (rad); only while holding (HOVER)."""
+        if self.state is _HOVER:
+            self._point = np.array(pos_ned, dtype=float)
+            self._yaw = float(yaw)
 
     # ------------------------------------------------------------------ manual modes
 
@@ -571,6 +601,7 @@ class FlightStateMachine:
         old = self.state
         self.state = new
         self._since = t
+        self.offboard = False  # any transition leaves OFFBOARD (enter_offboard sets it after)
         self.manual = None  # any transition leaves POSCTL/ALTCTL (start_manual sets it after)
         if new in (_HOVER, _LANDED, _DISARMED):
             self.mission = False
