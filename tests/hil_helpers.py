@@ -26,6 +26,25 @@ def free_port(kind=socket.SOCK_STREAM) -> int:
         return s.getsockname()[1]
 
 
+@contextmanager
+def calm_lockstep_rig(tmp: Path, gains_path: Path, ground_links: int = 1):
+    """Real hil-plant (tests/data/calm.toml, lockstep over TCP) + hil-fc flying on the truth,
+    with ``ground_links`` udpout ground links; yields (the ground ports, (plant log, fc log)),
+    and checks at exit that hil-fc is still running."""
+    port = free_port()
+    ground = [free_port(socket.SOCK_DGRAM) for _ in range(ground_links)]
+    env = {"SAUCER_GAINS": str(gains_path)}
+    logs = (tmp / "plant.log", tmp / "fc.log")
+    calm = Path(__file__).parent / "data" / "calm.toml"
+    gcs = [arg for p in ground for arg in ("--gcs", f"udpout:127.0.0.1:{p}")]
+    with process(["hil-plant", "--link", f"tcpin:127.0.0.1:{port}", "--scenario", str(calm),
+                  "--duration", "400"], env, logs[0]), \
+         process(["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--truth", *gcs], env,
+                 logs[1]) as fc:  # fmt: skip
+        yield ground, logs
+        assert fc.poll() is None, logs[1].read_text()[-3000:]
+
+
 def first_from_plant(port: int, msg_type: str, timeout_s: float,
                      since: float | None = None) -> float | None:
     """Connect to a plant's simulator port (TCP on 127.0.0.1) as a flight controller would and

@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +22,6 @@ from hil.autopilot.telemetry import StreamScheduler
 from hil.wire import mavlink2
 
 M = mavlink2
-DATA = Path(__file__).parent / "data"
 POS_P, ALT_P = 0.6, 1.2  # the law's position gains ((m/s)/m, controller.law.Gains)
 DT = 0.004  # s, the control step
 
@@ -187,19 +184,11 @@ def test_manual_control_back_during_the_hold_resumes_the_mode():
 @pytest.fixture(scope="module")
 def rig_e2e(tmp_path_factory, paper_gains):
     """Real hil-plant (calm, lockstep over TCP) + hil-fc; yields (MAVSDK port, logs)."""
-    from tests.hil_helpers import free_port, process
+    from tests.hil_helpers import calm_lockstep_rig
 
-    tmp = tmp_path_factory.mktemp("px4manual")
     _, gains_path = paper_gains
-    port, sdk_port = free_port(), free_port(socket.SOCK_DGRAM)
-    env = {"SAUCER_GAINS": str(gains_path)}
-    logs = (tmp / "plant.log", tmp / "fc.log")
-    with process(["hil-plant", "--link", f"tcpin:127.0.0.1:{port}", "--scenario",
-                  str(DATA / "calm.toml"), "--duration", "400"], env, logs[0]), \
-         process(["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--truth",
-                  "--gcs", f"udpout:127.0.0.1:{sdk_port}"], env, logs[1]) as fc:  # fmt: skip
-        yield sdk_port, logs
-        assert fc.poll() is None, logs[1].read_text()[-3000:]
+    with calm_lockstep_rig(tmp_path_factory.mktemp("px4manual"), gains_path, 1) as (ground, logs):
+        yield ground[0], logs
 
 
 async def _fly_sticks(port: int) -> dict:

@@ -7,9 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,7 +21,6 @@ from hil.wire import mavlink2
 from plant.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 
 M = mavlink2
-DATA = Path(__file__).parent / "data"
 HOME_ALT = 488.0
 NAN = math.nan
 
@@ -177,19 +174,11 @@ def test_rtl_by_set_mode_and_refusals():
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory, paper_gains):
     """Real hil-plant (calm, lockstep over TCP) + hil-fc; yields (MAVSDK port, logs)."""
-    from tests.hil_helpers import free_port, process
+    from tests.hil_helpers import calm_lockstep_rig
 
-    tmp = tmp_path_factory.mktemp("px4modes")
     _, gains_path = paper_gains
-    port, sdk_port = free_port(), free_port(socket.SOCK_DGRAM)
-    env = {"SAUCER_GAINS": str(gains_path)}
-    logs = (tmp / "plant.log", tmp / "fc.log")
-    with process(["hil-plant", "--link", f"tcpin:127.0.0.1:{port}", "--scenario",
-                  str(DATA / "calm.toml"), "--duration", "400"], env, logs[0]), \
-         process(["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--truth",
-                  "--gcs", f"udpout:127.0.0.1:{sdk_port}"], env, logs[1]) as fc:  # fmt: skip
-        yield sdk_port, logs
-        assert fc.poll() is None, logs[1].read_text()[-3000:]
+    with calm_lockstep_rig(tmp_path_factory.mktemp("px4modes"), gains_path, 1) as (ground, logs):
+        yield ground[0], logs
 
 
 async def _goto_and_return(port: int, north: float, rtl_alt: float) -> dict:

@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +23,6 @@ from hil.wire import mavlink2
 from plant.geodesy import Home, geodetic_to_ned
 
 M = mavlink2
-DATA = Path(__file__).parent / "data"
 NAN = math.nan
 POS_ONLY = 8 | 16 | 32 | 64 | 128 | 256 | 2048  # position + yaw
 VEL_ONLY = 1 | 2 | 4 | 64 | 128 | 256 | 2048  # velocity + yaw
@@ -174,21 +171,11 @@ def test_global_int_position_setpoint():
 def rig(tmp_path_factory, paper_gains):
     """Real hil-plant (calm, lockstep over TCP) + hil-fc with two ground links (MAVSDK, and a
     pymavlink station); yields (MAVSDK port, station port, logs)."""
-    from tests.hil_helpers import free_port, process
+    from tests.hil_helpers import calm_lockstep_rig
 
-    tmp = tmp_path_factory.mktemp("offboard")
     _, gains_path = paper_gains
-    port = free_port()
-    sdk_port, mav_port = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
-    env = {"SAUCER_GAINS": str(gains_path)}
-    logs = (tmp / "plant.log", tmp / "fc.log")
-    with process(["hil-plant", "--link", f"tcpin:127.0.0.1:{port}", "--scenario",
-                  str(DATA / "calm.toml"), "--duration", "400"], env, logs[0]), \
-         process(["hil-fc", "--sim", f"tcp:127.0.0.1:{port}", "--truth",
-                  "--gcs", f"udpout:127.0.0.1:{sdk_port}",
-                  "--gcs", f"udpout:127.0.0.1:{mav_port}"], env, logs[1]) as fc:  # fmt: skip
-        yield sdk_port, mav_port, logs
-        assert fc.poll() is None, logs[1].read_text()[-3000:]
+    with calm_lockstep_rig(tmp_path_factory.mktemp("offboard"), gains_path, 2) as (ground, logs):
+        yield ground[0], ground[1], logs
 
 
 SIDE_S, SPEED = 3.0, 1.0
