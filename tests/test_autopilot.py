@@ -631,7 +631,13 @@ def test_streams_run_on_simulated_time_when_it_races_and_on_wall_time_when_it_st
     wall = time.monotonic() - t0
     assert wall < 5.0  # faster than real time, else this checks nothing
     assert 0.9 * 500 <= n <= 1.05 * 500 + 50 * wall, (n, wall)
-    # simulator stalled: wall time
+    # simulator stalled: the streams pause for the stall's detection (StreamClock.stall_s, none
+    # skipped), then run on wall time; counted from there on
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.3:
+        ap.step()
+        gcs.poll(0.0)
+        time.sleep(0.001)
     t0, n, n_hb = time.monotonic(), 0, 0
     while time.monotonic() - t0 < 2.05:
         ap.step()
