@@ -35,7 +35,7 @@ warm: $(WARM_STAMP)
 
 $(WARM_STAMP): | $(STAMP)
 	@echo "warming numba's cache for these sources (once, a minute or two on 2 cores)"
-	$(BIN)/python -m hil.startup
+	$(BIN)/python -m hil.warm
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -51,7 +51,7 @@ bench: $(STAMP)
 
 FUZZ_FRAMES ?= 1000000
 fuzz: $(STAMP)
-	$(BIN)/python -m hil.fuzz --frames $(FUZZ_FRAMES)
+	$(BIN)/python -m harness.fuzz --frames $(FUZZ_FRAMES)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache

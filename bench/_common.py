@@ -27,8 +27,8 @@ def machine() -> dict:
 
 def gains_file(tmp: Path) -> Path:
     """The gains file hil-fc will fly: $SAUCER_GAINS or ./saucer_gains.json, else designed once
-    into ``tmp`` by the same path hil-fc's default law takes (controller.law.make_law)."""
-    from controller.law import make_law
+    into ``tmp`` by the same path hil-fc's default law takes (controller.loader.make_law)."""
+    from controller.loader import make_law
 
     g = Path(os.environ.get("SAUCER_GAINS", "saucer_gains.json"))
     if not g.exists():

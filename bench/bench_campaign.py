@@ -23,10 +23,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine  # noqa: E402
 
 from controller.design import design_attitude, gains_document  # noqa: E402
-from hil.campaign import load_campaign, run_campaign, run_chunk, sample_flights  # noqa: E402
 from plant.params import load_params  # noqa: E402
 from plant.sim import BatchSimulator  # noqa: E402
 from plant.trim import trim  # noqa: E402
+from sim.campaign import load_campaign, run_campaign, run_chunk, sample_flights  # noqa: E402
 
 
 def _plant_baseline(p, n: int, steps: int) -> tuple[float, float]:

@@ -36,7 +36,7 @@ PARTS = ("plant.send_sensors", "fc.poll", "fc.handle_sim", "fc.check_sim", "fc.a
 
 def cycle(cycles: int, estimator: bool = False, gcs: bool = False) -> dict:
     """Time ``cycles`` lockstep cycles after 500 of warm-up; microseconds per cycle per part."""
-    from controller.law import make_law
+    from controller.loader import make_law
     from hil.fc_process import FlightController, load_factory
     from hil.link import Link
     from hil.plant_process import PlantServer

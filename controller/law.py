@@ -480,7 +480,7 @@ class TupleLawAdapter:
     machine's target (``pos_ned``, ``yaw``, ``climb_rate_max``, ``descent_rate_max``,
     optionally ``max_speed``), in mode ``"fly"``, and ``"touchdown"`` once its land detector
     (controller/land_detector.py) finds ground contact under a commanded descent. The offline
-    loop flies take-offs and landings through it too (hil/offline.py)."""
+    loop flies take-offs and landings through it too (sim/offline.py)."""
 
     def __init__(self, law: FlightControlLaw) -> None:
         self.law = law
@@ -522,33 +522,3 @@ class TupleLawAdapter:
             land.update(t_s, estimate.pos_ned, estimate.vel_ned, estimate.rates, out[0],
                         descending)
         return out
-
-
-def make_law(gains_path: str | None = None, kind: str | None = None) -> TupleLawAdapter:
-    """The project's flight control law for ``hil-fc`` from a gains file.
-
-    ``gains_path`` defaults to ``$SAUCER_GAINS`` or ``saucer_gains.json``; when the file does not
-    exist the design is run now (as ``hil-design`` would) and written there. ``kind`` is
-    ``"h2hinf"`` (default, or ``$SAUCER_CONTROLLER``) or ``"pid"``.
-    """
-    import os
-    from pathlib import Path
-
-    from controller.design import (
-        design_attitude,
-        gains_document,
-        load_gains,
-    )
-    from controller.design import make_law as law_from_doc
-    from plant.atomic_io import write_json_atomic
-    from plant.params import load_params
-
-    path = Path(gains_path or os.environ.get("SAUCER_GAINS", "saucer_gains.json"))
-    kind = kind or os.environ.get("SAUCER_CONTROLLER", "h2hinf")
-    if path.exists():
-        doc = load_gains(path)
-    else:
-        params = load_params()
-        doc = gains_document(design_attitude(params), params)
-        write_json_atomic(path, doc)
-    return TupleLawAdapter(law_from_doc(doc, kind))

@@ -22,7 +22,7 @@ signing), ``--gcs-sysid`` (allow-list), ``--bind`` (listeners beyond loopback), 
 Interfaces expected from the controller package (duck-typed, so ``controller`` never imports
 ``hil``):
 
-* control law, loaded by ``--law MODULE:CALLABLE`` (default ``controller.law:make_law``): the
+* control law, loaded by ``--law MODULE:CALLABLE`` (default ``controller.loader:make_law``): the
   callable takes no argument and returns an object with
   ``update(t_s, estimate, target) -> (throttle 0..1, roll, pitch, yaw vanes -1..1)``, where
   ``estimate`` has ``pos_ned``, ``vel_ned`` (m, m/s, NED about the origin), ``quat`` (w, x, y,
@@ -54,8 +54,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from controller.modes import FlightState, Target, Transition
 from hil.autopilot.params import ParamRegistry, Tunable, default_registry
-from hil.autopilot.state_machine import FlightState, Target, Transition
 from hil.cli_args import (
     Parser,
     factory_spec,
@@ -96,7 +96,7 @@ __all__ = [
 log = logging.getLogger("hil.fc")
 
 DEFAULT_SIM_URL = "tcp:127.0.0.1:4560"
-DEFAULT_LAW = "controller.law:make_law"
+DEFAULT_LAW = "controller.loader:make_law"
 DEFAULT_ESTIMATOR = "controller.estimator:make_estimator"
 SIM_RESTART_S = 0.5  # sim time going back more than this (or at all after a reconnection): restart
 TRUTH_MAX_AGE_S = 0.1  # truth older than this (sim time) makes the truth estimator unhealthy

@@ -174,7 +174,7 @@ class PlantServer:
         self.truth = truth
         self.failsafe_timeout = failsafe_timeout
         x0 = resting_state(params, yaw=math.radians(scenario.yaw_deg)) if start_on_ground \
-            else __import__("hil.offline", fromlist=["x"]).initial_state(scenario, params)
+            else __import__("sim.offline", fromlist=["x"]).initial_state(scenario, params)
         self.sim = Simulator(self.params, x0, wind=scenario.make_wind(), dt=1.0 / PHYSICS_HZ)
         home = Home(*self.params.home)
         cfg = (SensorConfig.from_dict(scenario.sensor_config) if scenario.sensor_noise

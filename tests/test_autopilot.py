@@ -9,11 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from hil.autopilot import heartbeat as hb
-from hil.autopilot import telemetry as tm
-from hil.autopilot.autopilot import Autopilot, Estimate
-from hil.autopilot.params import ParamProtocol, Tunable, default_registry
-from hil.autopilot.state_machine import (
+from controller.modes import (
     ACCEPTED,
     DENIED,
     TEMPORARILY_REJECTED,
@@ -21,6 +17,10 @@ from hil.autopilot.state_machine import (
     FlightStateMachine,
     Status,
 )
+from hil.autopilot import heartbeat as hb
+from hil.autopilot import telemetry as tm
+from hil.autopilot.autopilot import Autopilot, Estimate
+from hil.autopilot.params import ParamProtocol, Tunable, default_registry
 from hil.fc_process import LawAdapter
 from hil.link import Link
 from hil.wire import (
@@ -549,7 +549,7 @@ def test_law_adapter_clips_and_survives():
 def test_law_adapter_speaks_controller_law_style():
     """controller.law.FlightControlLaw's update(estimate, target) -> Command is bridged."""
     claw = pytest.importorskip("controller.law")
-    from hil.autopilot.state_machine import Target
+    from controller.modes import Target
 
     pid = claw.PidAttitude(np.full(3, 1.0), np.full(3, 0.1), np.full(3, 0.2), np.zeros(3))
     law = claw.FlightControlLaw(pid, hover_throttle=0.5)

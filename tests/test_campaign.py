@@ -10,11 +10,12 @@ import tomllib
 import numpy as np
 import pytest
 
+from apps.campaign_cli import campaign_main
 from controller.design import make_law
-from hil import campaign as cp
-from hil.offline import fly
 from plant.params import load_params
 from plant.scenario import load_scenario, parse_scenario
+from sim import campaign as cp
+from sim.offline import fly
 
 PARAMS = load_params()
 
@@ -41,7 +42,7 @@ def small_run(gains, tmp_path_factory):
     out = tmp_path_factory.mktemp("campaign")
     src = out / "small.toml"
     src.write_text(_campaign_toml(c))
-    rc = cp.campaign_main([str(src), "--gains", str(path), "--out", str(out / "run"),
+    rc = campaign_main([str(src), "--gains", str(path), "--out", str(out / "run"),
                            "--no-progress"])
     assert rc == 0
     return cp.load_campaign(src), out / "run"
@@ -150,7 +151,7 @@ def test_small_campaign_writes_its_files(small_run):
 
 
 def test_worst_case_rerun_alone_reproduces_its_figures_exactly(small_run, gains, tmp_path):
-    from hil.sim_cli import main as sim_main
+    from apps.sim_cli import main as sim_main
 
     c, out = small_run
     s = json.loads((out / "summary.json").read_text())
@@ -194,7 +195,7 @@ def test_worst_case_rerun_with_strong_turbulence_and_a_divergence(gains):
 def test_dask_local_cluster_gives_the_same_table(small_run, gains, tmp_path):
     doc, path = gains
     c, out = small_run
-    rc = cp.campaign_main([c.source_file, "--gains", str(path), "--out", str(tmp_path / "dask"),
+    rc = campaign_main([c.source_file, "--gains", str(path), "--out", str(tmp_path / "dask"),
                            "--dask", "--no-progress", "--no-plots"])
     assert rc == 0
     assert (tmp_path / "dask" / "flights.csv").read_bytes() == (out / "flights.csv").read_bytes()
@@ -225,4 +226,4 @@ def test_bad_campaign_file_is_rejected_naming_the_key(tmp_path, change, key):
     # and through the CLI: exit status 2 naming the key
     bad = tmp_path / "bad.toml"
     bad.write_text("[campaign]\nname = 'x'\nflights = 2\ncolour = 'red'\n")
-    assert cp.campaign_main([str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert campaign_main([str(bad), "--out", str(tmp_path / "o")]) == 2

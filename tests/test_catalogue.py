@@ -15,7 +15,6 @@ os.environ["MAVLINK20"] = "1"
 
 from ground_station import catalogue as cat  # noqa: E402
 from ground_station import cli as gcs_cli  # noqa: E402
-from ground_station import export as exp  # noqa: E402
 
 COLUMNS = ("t", "roll_deg", "pitch_deg", "yaw_deg", "throttle")
 UNITS = ("s", "deg", "deg", "deg", "1")
@@ -141,7 +140,9 @@ def _run_cli(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="hil-gcs")
     sub = parser.add_subparsers(dest="command", required=True)
     cat.add_cli(sub)
-    exp.add_cli(sub)
+    from ground_station import export_cli
+
+    export_cli.add_cli(sub)
     args = parser.parse_args(argv)
     return int(args.func(args) or 0)
 

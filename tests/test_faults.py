@@ -20,8 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from harness.shim import Impairment, Shim
 from hil.fc_process import SIM_LOSS_S
-from hil.shim import Impairment, Shim
 from tests.hil_helpers import BIN, GroundClient, free_port, process
 
 os.environ["MAVLINK20"] = "1"
@@ -142,7 +142,7 @@ def test_shim_tcp_drops_whole_mavlink_frames():
 def test_shim_command_line_forwards_and_reports(tmp_path):
     rx, tx = _udp_echo_pair()
     port = free_port(UDP)
-    p = subprocess.Popen([sys.executable, "-m", "hil.shim", "udp", "--target",
+    p = subprocess.Popen([sys.executable, "-m", "harness.shim", "udp", "--target",
                           f"127.0.0.1:{rx.getsockname()[1]}", "--listen", f"127.0.0.1:{port}",
                           "--drop", "0.5", "--seed", "1", "--duration", "3"],
                          stderr=subprocess.PIPE, text=True)  # fmt: skip

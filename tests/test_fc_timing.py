@@ -79,7 +79,7 @@ def test_land_at_is_honoured_at_the_control_step(fc):
     """--land-at T: the landing starts at the first control step at or after T (simulated
     time), and that step already flies it. (hil-demo's land command, a station process started
     at T that then connected and waited for telemetry, reached the FC at 36.1 s for 32.)"""
-    from hil.autopilot.state_machine import FlightState
+    from controller.modes import FlightState
 
     fc.land_at_s = 1.0
     ap, est = fc.autopilot, fc.estimator

@@ -1,7 +1,7 @@
 """A clean flight (issue 14): spool-up and yaw feed-forward at take-off, touchdown detection and
 throttle cut at landing, position hold with integral action through the 3 m/s gust, and the
 attitude settling to its setpoint on the estimator. The offline loop flies take-off and landing
-through hil-fc's own state machine and law adapter (hil/offline.py), so these figures are
+through hil-fc's own state machine and law adapter (sim/offline.py), so these figures are
 hil-fc's logic."""
 
 import math
@@ -20,10 +20,10 @@ from controller.land_detector import (
 )
 from controller.law import Estimate, Target
 from controller.spoolup import COM_SPOOLUP_TIME_S, IDLE_THROTTLE_FRACTION, MPC_TKO_RAMP_T_S
-from hil.offline import TAKEOFF_AT_S, fly
 from plant.params import load_params
 from plant.scenario import load_scenario
 from plant.trim import resting_state
+from sim.offline import TAKEOFF_AT_S, fly
 
 PARAMS = load_params()
 GUST = 20.0

@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from hil import fuzz
+from harness import fuzz
 
 FRAMES = int(os.environ.get("FUZZ_CI_FRAMES", "10000"))
 

@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controller.modes import FlightState, FlightStateMachine, Status
 from hil.autopilot import heartbeat as hb
 from hil.autopilot import mission as mi
 from hil.autopilot.autopilot import Autopilot, Estimate
 from hil.autopilot.mission import MissionExecutor, WireItem, check_item
 from hil.autopilot.params import default_registry
-from hil.autopilot.state_machine import FlightState, FlightStateMachine, Status
 from hil.wire import FIELDS_ALL, mavlink2
 from plant.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 

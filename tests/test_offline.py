@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from controller.design import make_law
-from hil.offline import fly
 from plant.params import load_params
 from plant.scenario import ScenarioError, load_scenario, parse_scenario
+from sim.offline import fly
 
 PARAMS = load_params()
 
@@ -60,7 +60,7 @@ def test_takeoff_from_ground_and_land(gains):
 
 
 def test_hil_sim_writes_its_files(tmp_path, gains):
-    from hil.sim_cli import main
+    from apps.sim_cli import main
 
     _, path = gains
     out = tmp_path / "run"
@@ -82,7 +82,7 @@ def test_wrong_scenario_is_rejected_naming_the_key(tmp_path):
     with pytest.raises(ScenarioError, match="wind"):
         parse_scenario({"scenario": {"name": "x", "duration": 1.0},
                         "wind": [{"type": "tornado"}]})
-    from hil.sim_cli import main
+    from apps.sim_cli import main
 
     bad = tmp_path / "bad.toml"
     bad.write_text('[scenario]\nname = "b"\nduration = 5.0\n[control]\nmode = "loop"\n')
@@ -122,8 +122,8 @@ def test_hil_fc_law_path_reads_any_float_vectors_as_float64(gains):
     """hil-fc's path (TupleLawAdapter.update, arrays straight into the kernel) gives, for float32
     or integer vectors, what their float64 copies give."""
     from controller.law import TupleLawAdapter
+    from controller.modes import Target
     from hil.autopilot.autopilot import Estimate
-    from hil.autopilot.state_machine import Target
 
     doc, _ = gains
     rng = np.random.default_rng(5)

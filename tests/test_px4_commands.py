@@ -292,7 +292,7 @@ def test_parameters_have_px4s_names_types_and_ranges():
 def test_autonomous_climb_and_descent_rates_are_px4s():
     """AUTO modes fly MPC_Z_V_AUTO_UP/DN, capped by MPC_Z_VEL_MAX_UP/DN (PX4's absolute
     maxima); take-off MPC_TKO_SPEED, landing MPC_LAND_SPEED."""
-    from hil.autopilot.state_machine import FlightStateMachine, Status
+    from controller.modes import FlightStateMachine, Status
 
     reg = default_registry()
     sm = FlightStateMachine(reg)

@@ -13,11 +13,11 @@ import time
 import numpy as np
 import pytest
 
+from controller.modes import FlightState, FlightStateMachine, Status
 from hil.autopilot import heartbeat as hb
 from hil.autopilot.commands import CommandContext, handle_command
 from hil.autopilot.manual import ManualControl, deadzone, manual_heartbeat, sticks_of
 from hil.autopilot.params import default_registry
-from hil.autopilot.state_machine import FlightState, FlightStateMachine, Status
 from hil.autopilot.telemetry import StreamScheduler
 from hil.wire import mavlink2
 

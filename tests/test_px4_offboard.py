@@ -13,11 +13,11 @@ import time
 import numpy as np
 import pytest
 
+from controller.modes import FlightState, FlightStateMachine, Status
 from hil.autopilot import heartbeat as hb
 from hil.autopilot.commands import CommandContext, handle_command
 from hil.autopilot.offboard import Offboard, parse_setpoint
 from hil.autopilot.params import default_registry
-from hil.autopilot.state_machine import FlightState, FlightStateMachine, Status
 from hil.autopilot.telemetry import StreamScheduler
 from hil.wire import mavlink2
 from plant.geodesy import Home, geodetic_to_ned

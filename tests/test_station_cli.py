@@ -14,12 +14,13 @@ from pathlib import Path
 
 import pytest
 
+from apps import campaign_cli, sim_cli
 from ground_station import cli as gcs_cli
 from ground_station import demo
-from hil import campaign, sim_cli
+from sim import campaign
 
 MAINS = {"hil-gcs": gcs_cli.main, "hil-sim": sim_cli.main, "hil-demo": demo.main,
-         "hil-sim campaign": campaign.campaign_main}
+         "hil-sim campaign": campaign_cli.campaign_main}
 BIN = Path(sys.executable).parent
 
 

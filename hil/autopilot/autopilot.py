@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.modes import FlightState, FlightStateMachine, Status, Transition
 from hil.autopilot import heartbeat as hb
 from hil.autopilot import telemetry as tm
 from hil.autopilot.commands import CommandContext, handle_command
@@ -25,7 +26,6 @@ from hil.autopilot.mission import MISSION_MESSAGES, MissionManager
 from hil.autopilot.offboard import OFFBOARD_MESSAGES, Offboard, parse_setpoint
 from hil.autopilot.params import ParamProtocol, ParamRegistry, default_registry
 from hil.autopilot.rate_limit import ReportLimiter
-from hil.autopilot.state_machine import FlightState, FlightStateMachine, Status, Transition
 from hil.link import Link
 from hil.wire import ActuatorCommand, mavlink2
 from plant.geodesy import Home, geodetic_to_ned, ned_to_geodetic

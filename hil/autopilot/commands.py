@@ -44,8 +44,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from hil.autopilot.heartbeat import Px4AutoMode, Px4MainMode
-from hil.autopilot.state_machine import (
+from controller.modes import (
     ACCEPTED,
     DENIED,
     TEMPORARILY_REJECTED,
@@ -53,6 +52,7 @@ from hil.autopilot.state_machine import (
     Outcome,
     Status,
 )
+from hil.autopilot.heartbeat import Px4AutoMode, Px4MainMode
 from hil.autopilot.telemetry import StreamScheduler, statustexts
 from hil.wire import mavlink2
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-from hil.autopilot.state_machine import FlightState
+from controller.modes import FlightState
 from hil.wire import mavlink2
 
 __all__ = ["MAV_TYPE", "Px4Mode", "base_mode", "custom_mode", "decode_custom_mode", "heartbeat"]

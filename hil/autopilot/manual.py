@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.autopilot.state_machine import ACCEPTED, DENIED, FlightState, Outcome, Status
+from controller.modes import ACCEPTED, DENIED, FlightState, Outcome, Status
 from hil.wire import mavlink2
 
 __all__ = ["ManualControl", "Sticks", "deadzone", "manual_heartbeat", "sticks_of"]

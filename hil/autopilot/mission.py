@@ -78,14 +78,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from hil.autopilot.commands import CommandReply
-from hil.autopilot.heartbeat import Px4AutoMode, Px4MainMode
-from hil.autopilot.state_machine import (
+from controller.modes import (
     DEFAULT_MAX_SPEED,
     FlightState,
     FlightStateMachine,
     Status,
 )
+from hil.autopilot.commands import CommandReply
+from hil.autopilot.heartbeat import Px4AutoMode, Px4MainMode
 from hil.autopilot.telemetry import statustexts
 from hil.wire import mavlink2
 from plant.geodesy import Home, geodetic_to_ned

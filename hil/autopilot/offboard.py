@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.autopilot.state_machine import (
+from controller.modes import (
     ACCEPTED,
     DENIED,
     TEMPORARILY_REJECTED,

@@ -53,15 +53,19 @@ from typing import Protocol
 
 import numpy as np
 
-from hil.wire import mavlink2
-
 __all__ = ["FlightState", "FlightStateMachine", "Outcome", "Status", "Target"]
 
 log = logging.getLogger(__name__)
 
-ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
-DENIED = mavlink2.MAV_RESULT_DENIED
-TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+# MAVLink's numbers, written here so that the flight modes know no MAVLink (hil tests them equal
+# to pymavlink's: tests/test_layering.py)
+ACCEPTED = 0  # MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED = 1  # MAV_RESULT_TEMPORARILY_REJECTED
+DENIED = 2  # MAV_RESULT_DENIED
+LANDED_STATE_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
+LANDED_STATE_IN_AIR = 2  # MAV_LANDED_STATE_IN_AIR
+LANDED_STATE_TAKEOFF = 3  # MAV_LANDED_STATE_TAKEOFF
+LANDED_STATE_LANDING = 4  # MAV_LANDED_STATE_LANDING
 
 TAKEOFF_TOLERANCE_M = 0.15  # take-off is done within this of the target altitude
 TOUCHDOWN_ALT_M = 0.5  # below this above home ...
@@ -99,11 +103,11 @@ _DISARMED, _ARMED, _TAKING_OFF, _HOVER, _MISSION, _RTL, _LANDING, _LANDED = (
 )  # fmt: skip
 _IN_AIR = (_TAKING_OFF, _HOVER, _MISSION, _RTL, _LANDING)
 _LANDED_STATE = {
-    _TAKING_OFF: mavlink2.MAV_LANDED_STATE_TAKEOFF,
-    _HOVER: mavlink2.MAV_LANDED_STATE_IN_AIR,
-    _MISSION: mavlink2.MAV_LANDED_STATE_IN_AIR,
-    _RTL: mavlink2.MAV_LANDED_STATE_IN_AIR,
-    _LANDING: mavlink2.MAV_LANDED_STATE_LANDING,
+    _TAKING_OFF: LANDED_STATE_TAKEOFF,
+    _HOVER: LANDED_STATE_IN_AIR,
+    _MISSION: LANDED_STATE_IN_AIR,
+    _RTL: LANDED_STATE_IN_AIR,
+    _LANDING: LANDED_STATE_LANDING,
 }
 
 
@@ -202,7 +206,7 @@ class FlightStateMachine:
     @property
     def landed_state(self) -> int:
         """MAV_LANDED_STATE of the current state."""
-        return _LANDED_STATE.get(self.state, mavlink2.MAV_LANDED_STATE_ON_GROUND)
+        return _LANDED_STATE.get(self.state, LANDED_STATE_ON_GROUND)
 
     def altitude(self, pos_ned: np.ndarray) -> float:
         """Height above home (m) of an NED position."""

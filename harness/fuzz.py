@@ -1,4 +1,4 @@
-"""Fuzz every MAVLink receiver of the bench: ``python -m hil.fuzz --frames N`` (``make fuzz``).
+"""Fuzz every MAVLink receiver of the bench: ``python -m harness.fuzz --frames N`` (``make fuzz``).
 
 Each receiver is the real object with its real decode, validate and apply path, fed in-process
 (the bulk: fast) and then over a real socket on 127.0.0.1 (``--socket-frames``):
@@ -460,7 +460,7 @@ class PlantSim(Receiver):
 
 
 def _law() -> Any:
-    from controller.law import make_law
+    from controller.loader import make_law
 
     path = os.environ.get("SAUCER_GAINS")
     if not path:
@@ -899,8 +899,8 @@ def _run_one(args: tuple) -> list[Report]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m hil.fuzz``; exit status 1 on any crash, hang or violation."""
-    ap = argparse.ArgumentParser(prog="python -m hil.fuzz", description=__doc__.splitlines()[0])
+    """Entry point of ``python -m harness.fuzz``; exit status 1 on any crash, hang or violation."""
+    ap = argparse.ArgumentParser(prog="python -m harness.fuzz", description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=100_000, help="frames per receiver in-process")
     ap.add_argument("--socket-frames", type=int, default=None,
                     help="frames per receiver over a real socket (default frames/50, at most "

@@ -12,7 +12,7 @@ From tests::
 
 From the command line::
 
-    python -m hil.shim udp --target 127.0.0.1:14550 --listen 127.0.0.1:14560 --drop 0.1 \\
+    python -m harness.shim udp --target 127.0.0.1:14550 --listen 127.0.0.1:14560 --drop 0.1 \\
         --jitter 0.02 --seed 1           # then hil-fc --gcs udpout:127.0.0.1:14560
 
 ``up`` is the direction from the peer that talks to the shim's port (the client) to the
@@ -335,8 +335,8 @@ def _hostport(text: str) -> tuple[str, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m hil.shim udp|tcp --target HOST:PORT [--listen HOST:PORT] [impairments]``."""
-    ap = argparse.ArgumentParser(prog="python -m hil.shim", description=__doc__.splitlines()[0])
+    """``python -m harness.shim udp|tcp --target HOST:PORT [--listen HOST:PORT] [impairments]``."""
+    ap = argparse.ArgumentParser(prog="python -m harness.shim", description=__doc__.splitlines()[0])
     ap.add_argument("kind", choices=("udp", "tcp"))
     ap.add_argument("--target", required=True, type=_hostport, help="HOST:PORT to forward to")
     ap.add_argument("--listen", type=_hostport, default=("127.0.0.1", 0),
@@ -353,12 +353,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, help="stop after this many seconds")
     a = ap.parse_args(argv)
     if a.listen[0] not in ("127.0.0.1", "localhost"):
-        print("hil.shim: listens on loopback only", file=sys.stderr)
+        print("harness.shim: listens on loopback only", file=sys.stderr)
         return 2
     try:
         imp = Impairment(a.drop, a.delay, a.jitter, a.duplicate, a.reorder)
     except ValueError as exc:
-        print(f"hil.shim: {exc}", file=sys.stderr)
+        print(f"harness.shim: {exc}", file=sys.stderr)
         return 2
     up = imp if a.direction in ("both", "up") else Impairment()
     down = imp if a.direction in ("both", "down") else Impairment()

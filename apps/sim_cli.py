@@ -102,7 +102,7 @@ def largest_gust(scenario, params, doc, kind: str, hi: float = 12.0, tol: float 
     out without any actuator saturating for more than one second, by bisection on short runs
     (gust 2 s after start, 10 s long)."""
     from controller.design import make_law
-    from hil.offline import fly
+    from sim.offline import fly
 
     sc = scenario.with_(duration=10.0, land_at=None)
 
@@ -159,7 +159,7 @@ def _s(seconds: float | None) -> str:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["campaign"]:
-        from hil.campaign import campaign_main
+        from apps.campaign_cli import campaign_main
 
         return campaign_main(argv[1:])
     ap = Parser(
@@ -193,10 +193,10 @@ def main(argv: list[str] | None = None) -> int:
         load_gains,
         make_law,
     )
-    from hil.offline import fly
     from plant.atomic_io import write_json_atomic
     from plant.params import ParameterError, load_params
     from plant.scenario import ScenarioError, load_scenario
+    from sim.offline import fly
 
     try:
         params = load_params(a.params)

@@ -2,7 +2,7 @@
 no network. Used by ``hil-sim`` and by tests; speaks no MAVLink.
 
 A flight from the ground is flown as ``hil-fc`` flies it: the flight state machine
-(hil/autopilot/state_machine.py, with hil-fc's default parameters) is armed, commanded to take
+(controller/modes.py, with hil-fc's default parameters) is armed, commanded to take
 off (1 s after the start) and to land (at the scenario's ``land_at``), and the law runs behind
 the same adapter (``controller.law.TupleLawAdapter``: take-off spool-up, the land detector's
 touchdown), on the target the state machine gives, reset when the take-off starts. A hover
@@ -167,8 +167,8 @@ class _GroundFlight:
     """A flight from the ground as hil-fc flies it: the state machine and the law's adapter."""
 
     def __init__(self, law: FlightControlLaw, scenario: Scenario, yaw: float) -> None:
-        from hil.autopilot.params import default_registry
-        from hil.autopilot.state_machine import FlightState, FlightStateMachine
+        from controller.modes import FlightState, FlightStateMachine
+        from controller.params import default_registry
 
         self.adapter = TupleLawAdapter(law)
         self.sm = FlightStateMachine(default_registry(), on_transition=self._on_transition)
@@ -183,7 +183,7 @@ class _GroundFlight:
             self.adapter.reset()  # as hil-fc does at each take-off
 
     def step(self, t: float, est: Estimate) -> Command:
-        from hil.autopilot.state_machine import Status
+        from controller.modes import Status
 
         sm, sc, done = self.sm, self.scenario, self._commanded
         status = Status(t, est.pos_ned, est.vel_ned, quat_to_euler(est.quat)[2], True, None)
