@@ -18,16 +18,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from plant.frames import quat_to_dcm
 from plant.geodesy import (
+    EXACT_BEYOND_M,
     Home,
     LocalGeodetic,
     isa_troposphere,
@@ -40,7 +40,8 @@ from plant.geodesy import (
 from plant.readings import GpsReading, ImuReading, TruthSample, fast_constructor
 from plant.state import N_STATE
 
-__all__ = ["SensorConfig", "SensorSuite"]
+__all__ = ["BatchSensors", "SensorConfig", "SensorSuite", "gps_into", "sample_vehicle",
+           "sensor_into"]
 
 _NOISE_BLOCK = 1024  # IMU noise rows drawn per refill (fixed: same draws whatever the calls)
 _IMU_NOISE_COLS = 16  # accel 3, gyro 3, mag 3, baro 1, accel bias walk 3, gyro bias walk 3
@@ -201,12 +202,11 @@ _OK, _BAD_INPUT, _BAD_QUAT, _OUTSIDE_TROPOSPHERE, _BAD_OUTPUT, _BAD_SHAPE = rang
 _ROTATE, _IMU, _TRUTH = 1, 2, 4  # _sensor_kernel's flags
 
 
-# explicit signature: any other argument type is a TypeError (see SensorSuite._run), never a
-# new compilation
-@njit("float64[::1](float64[::1], float64[::1], float64[::1], int64, float64, float64[:, ::1],"
-      " int64, float64[::1], float64[::1], float64[:, ::1])", cache=True, error_model="numpy")
-def _sensor_kernel(x, force, wind, flags, dt, noise, row, bias, cfg, geo):
-    """Every sensor value of one sample into a fresh (_N_OUT,) vector (see _O_*).
+@njit(cache=True, error_model="numpy")
+def sensor_into(x, force, wind, flags, dt, noise, row, bias, cfg, geo, out):
+    """Every sensor value of one sample into ``out`` (_N_OUT,) (see _O_*): the IMU,
+    magnetometer, barometer and truth models, the one implementation behind
+    :class:`SensorSuite` and :class:`BatchSensors`.
 
     ``x`` (17,) is laid out as the plant state (position, velocity, quaternion, rates: 0:13);
     the velocity is in body axes and turned to NED by the quaternion if ``flags & _ROTATE``,
@@ -218,24 +218,25 @@ def _sensor_kernel(x, force, wind, flags, dt, noise, row, bias, cfg, geo):
     outside the closed-form troposphere (then ``out[_O_PRESSURE]`` is the altitude and
     ``out[_O_TEMPERATURE]`` the pressure noise).
     """
-    out = np.zeros(_N_OUT)
+    for i in range(_N_OUT):
+        out[i] = 0.0
     if x.shape[0] != 17 or force.shape[0] != 3 or wind.shape[0] != 3 or (
             flags & _IMU and not 0 <= row < noise.shape[0]):
         out[_O_STATUS] = _BAD_SHAPE
-        return out
+        return
     rotate, do_imu, do_truth = flags & _ROTATE, flags & _IMU, flags & _TRUTH
     total = force[0] + force[1] + force[2] + wind[0] + wind[1] + wind[2]
     for i in range(13):
         total += x[i]
     if not np.isfinite(total):
         out[_O_STATUS] = _BAD_INPUT
-        return out
+        return
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     norm = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     if not abs(norm - 1.0) <= 1e-3:
         out[_O_STATUS] = _BAD_QUAT
         out[_O_NORM] = norm
-        return out
+        return
     vn, ve, vd = x[3], x[4], x[5]
     if rotate:
         r = quat_to_dcm(qw, qx, qy, qz)
@@ -300,7 +301,293 @@ def _sensor_kernel(x, force, wind, flags, dt, noise, row, bias, cfg, geo):
         an, ae, ad = vn - wind[0], ve - wind[1], vd - wind[2]
         out[_O_AIRSPEED] = np.sqrt(an * an + ae * ae + ad * ad)
     out[_O_STATUS] = status
+
+
+# explicit signature: any other argument type is a TypeError (see SensorSuite._run), never a
+# new compilation
+@njit("float64[::1](float64[::1], float64[::1], float64[::1], int64, float64, float64[:, ::1],"
+      " int64, float64[::1], float64[::1], float64[:, ::1])", cache=True, error_model="numpy")
+def _sensor_kernel(x, force, wind, flags, dt, noise, row, bias, cfg, geo):
+    """:func:`sensor_into` into a fresh (_N_OUT,) vector."""
+    out = np.zeros(_N_OUT)
+    sensor_into(x, force, wind, flags, dt, noise, row, bias, cfg, geo, out)
     return out
+
+
+# The GNSS receiver's state vector (per vehicle) ...
+_G_HEAD, _G_COUNT, _G_NEXT, _G_LAST, _G_ROW = 0, 1, 2, 3, 4  # delay line ring, next fix (s),
+N_GPS_STATE = 5  # last call (s), next noise row
+# ... its configuration vector ...
+_GC_PERIOD, _GC_DELAY, _GC_SH, _GC_SV, _GC_SVEL = 0, 1, 2, 3, 4
+_N_GPS_CFG = 5
+# ... its output (a fix) ...
+GPS_T, GPS_LAT, GPS_LON, GPS_ALT, GPS_VN, GPS_VE, GPS_VD = 0, 1, 2, 3, 4, 5, 6  # s, deg, m, m/s
+GPS_PN, GPS_PE, GPS_PD, GPS_FAR = 7, 8, 9, 10  # the noisy point NED about home (m); 1.0 when
+N_GPS_OUT = 11  # farther than EXACT_BEYOND_M from home (the scalar path then uses pymap3d)
+# ... and its result
+GPS_NONE, GPS_FIX, GPS_FULL, GPS_BACKWARDS, GPS_NO_NOISE = 0, 1, 2, 3, 4
+
+
+@njit(cache=True, error_model="numpy")
+def gps_into(t, pn, pe, pd, vn, ve, vd, buf, gst, gcfg, noise, geo, out):
+    """The GNSS receiver fed the truth at ``t`` (s): the one implementation behind
+    :meth:`SensorSuite.gps` and :class:`BatchSensors`.
+
+    ``buf`` (capacity, 7) is the delay line (t, pn, pe, pd, vn, ve, vd) as a ring, ``gst``
+    (N_GPS_STATE,) its state, ``noise`` (rows, 6) the fixes' normals (row ``gst[_G_ROW]``
+    next), ``geo`` the :class:`plant.geodesy.LocalGeodetic` table. Returns GPS_FIX (``out``
+    holds the fix, see GPS_*), GPS_NONE (no fix due, or not ``gps_delay_s`` of history yet),
+    or, changing nothing: GPS_BACKWARDS (``t`` before the previous call), GPS_FULL (the ring
+    is full) or GPS_NO_NOISE (no noise row left)."""
+    if t < gst[_G_LAST]:
+        return GPS_BACKWARDS
+    cap = buf.shape[0]
+    count = int(gst[_G_COUNT])
+    if count >= cap:
+        return GPS_FULL
+    row = int(gst[_G_ROW])
+    if row >= noise.shape[0]:
+        return GPS_NO_NOISE
+    head = int(gst[_G_HEAD])
+    gst[_G_LAST] = t
+    j = (head + count) % cap
+    buf[j, 0] = t
+    buf[j, 1] = pn
+    buf[j, 2] = pe
+    buf[j, 3] = pd
+    buf[j, 4] = vn
+    buf[j, 5] = ve
+    buf[j, 6] = vd
+    count += 1
+    gst[_G_COUNT] = count
+    if t < gst[_G_NEXT] - _T_EPS:
+        return GPS_NONE
+    period = gcfg[_GC_PERIOD]
+    gst[_G_NEXT] = (math.floor(t / period + _T_EPS) + 1) * period
+    t_meas = t - gcfg[_GC_DELAY]
+    while count >= 2 and buf[(head + 1) % cap, 0] <= t_meas:
+        head = (head + 1) % cap
+        count -= 1
+    gst[_G_HEAD] = head
+    gst[_G_COUNT] = count
+    t0 = buf[head, 0]
+    if t_meas < t0 - _T_EPS:
+        return GPS_NONE
+    d = np.empty(6)
+    if count == 1 or t_meas <= t0:
+        for a in range(6):
+            d[a] = buf[head, 1 + a]
+    else:
+        h1 = (head + 1) % cap
+        f = (t_meas - t0) / (buf[h1, 0] - t0)
+        for a in range(6):
+            x0 = buf[head, 1 + a]
+            d[a] = x0 + f * (buf[h1, 1 + a] - x0)
+    n = noise[row]
+    gst[_G_ROW] = row + 1
+    sh, sv, svel = gcfg[_GC_SH], gcfg[_GC_SV], gcfg[_GC_SVEL]
+    qn = d[0] + n[0] * sh
+    qe = d[1] + n[1] * sh
+    qd = d[2] + n[2] * sv
+    lat, lon, alt = local_geodetic_nb(geo, qn, qe, qd)
+    out[GPS_T] = t
+    out[GPS_LAT] = lat
+    out[GPS_LON] = lon
+    out[GPS_ALT] = alt
+    out[GPS_VN] = d[3] + svel * n[3]
+    out[GPS_VE] = d[4] + svel * n[4]
+    out[GPS_VD] = d[5] + svel * n[5]
+    out[GPS_PN] = qn
+    out[GPS_PE] = qe
+    out[GPS_PD] = qd
+    out[GPS_FAR] = 1.0 if qn * qn + qe * qe + qd * qd > EXACT_BEYOND_M * EXACT_BEYOND_M else 0.0
+    return GPS_FIX
+
+
+# A vehicle's sensor state vector (BatchSensors): biases, IMU noise row, last IMU time, GNSS
+_SS_BIAS, _SS_IMU_ROW, _SS_IMU_LAST, _SS_GPS = 0, 6, 7, 8
+N_SENSOR_STATE = _SS_GPS + N_GPS_STATE
+# sample_vehicle's result
+SAMPLE_OK, SAMPLE_FIX, SAMPLE_NO_NOISE, SAMPLE_ERROR = 0, 1, 2, 3
+SENSOR_FLAGS = _ROTATE | _IMU | _TRUTH  # what sample_vehicle computes
+
+
+@njit(cache=True, error_model="numpy")
+def sample_vehicle(t, x, force, wind, ss, imu_noise, gps_buf, gps_noise, cfg, gcfg, geo, out,
+                   fix):
+    """Every sensor of one vehicle for one sensor period, as :meth:`SensorSuite.sample`:
+    :func:`sensor_into` (IMU and truth, ``out``) then :func:`gps_into` (``fix``), with the
+    state ``ss`` (N_SENSOR_STATE,) of :class:`BatchSensors`.
+
+    Returns SAMPLE_OK, SAMPLE_FIX (a fix in ``fix``), SAMPLE_NO_NOISE (a noise block is used
+    up: refill it and call again; nothing changed) or SAMPLE_ERROR (``out[_O_STATUS]`` says
+    why, or time went backwards / the GNSS ring is full: ``out[_O_STATUS]`` is then
+    _BAD_SHAPE)."""
+    row = int(ss[_SS_IMU_ROW])
+    gst = ss[_SS_GPS:_SS_GPS + N_GPS_STATE]
+    if row >= imu_noise.shape[0] or int(gst[_G_ROW]) >= gps_noise.shape[0]:
+        return SAMPLE_NO_NOISE
+    last = ss[_SS_IMU_LAST]
+    if t < last or t < gst[_G_LAST] or int(gst[_G_COUNT]) >= gps_buf.shape[0]:
+        out[_O_STATUS] = _BAD_SHAPE
+        return SAMPLE_ERROR
+    dt = 0.0 if np.isnan(last) else t - last
+    sensor_into(x, force, wind, SENSOR_FLAGS, dt, imu_noise, row, ss[_SS_BIAS:_SS_BIAS + 6],
+                cfg, geo, out)
+    status = out[_O_STATUS]
+    if status == _BAD_INPUT or status == _BAD_QUAT or status == _BAD_SHAPE:
+        return SAMPLE_ERROR
+    ss[_SS_IMU_ROW] = row + 1
+    ss[_SS_IMU_LAST] = t
+    if status != _OK:
+        return SAMPLE_ERROR
+    r = gps_into(t, out[_O_POS], out[_O_POS + 1], out[_O_POS + 2], out[_O_VEL],
+                 out[_O_VEL + 1], out[_O_VEL + 2], gps_buf, gst, gcfg, gps_noise, geo, fix)
+    return SAMPLE_FIX if r == GPS_FIX else SAMPLE_OK
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _batch_sample(t, x, force, wind, ss, imu_noise, gps_buf, gps_noise, cfg, gcfg, geo, out,
+                  fix, result):
+    for i in prange(x.shape[0]):
+        if result[i] == SAMPLE_NO_NOISE:
+            result[i] = sample_vehicle(t, x[i], force[i], wind[i], ss[i], imu_noise[i],
+                                       gps_buf[i], gps_noise[i], cfg, gcfg, geo, out[i], fix[i])
+
+
+_BATCH_NOISE_VALUES = 1 << 21  # IMU noise values held per refill, over all vehicles
+
+
+class BatchSensors:
+    """The sensors of N vehicles, each the very :class:`SensorSuite` of its seed (one home and
+    configuration for all): the same models (:func:`sensor_into`, :func:`gps_into`), the same
+    per-vehicle noise Generators drawn in blocks (a Generator's normals do not depend on how
+    the draws are split, so the streams are the scalar suite's), the GNSS delay line as a ring.
+
+    The state lives in arrays (``ss``, ``imu_noise``, ``gps_buf``, ``gps_noise``) that a
+    compiled loop passes, vehicle by vehicle, to :func:`sample_vehicle`; :meth:`refill` draws
+    the noise blocks it has used up.
+
+    Parameters
+    ----------
+    config : SensorConfig or mapping
+    home : Home
+    seeds : one non-negative integer seed per vehicle
+    rate_hz : the highest rate the sensors are sampled at (Hz), which sizes the GNSS delay
+        line (a full ring is an error)
+    decimal_year : date of the World Magnetic Model
+
+    Notes
+    -----
+    A fix farther than 1 km from home (``plant.geodesy.EXACT_BEYOND_M``) keeps the second-order
+    local geodesy here, where :class:`SensorSuite` uses pymap3d itself: the flag
+    ``fix[GPS_FAR]`` says so. Campaigns fly within metres of home.
+    """
+
+    def __init__(self, config, home: Home, seeds, rate_hz: float = 250.0,
+                 decimal_year: float = 2026.9) -> None:
+        if isinstance(config, Mapping):
+            config = SensorConfig.from_dict(config)
+        if not isinstance(config, SensorConfig):
+            raise ValueError(f"config must be a SensorConfig or a table, got {config!r}")
+        if not isinstance(home, Home):
+            raise ValueError(f"home must be a Home, got {home!r}")
+        seeds = [int(s) for s in seeds]
+        if not seeds or any(s < 0 for s in seeds):
+            raise ValueError(f"sensors need non-negative integer seeds, got {seeds!r}")
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
+        n = len(seeds)
+        self.config, self.home, self.seeds = config, home, seeds
+        self.mag_ned = magnetic_field_ned(home, decimal_year)
+        self.geo = LocalGeodetic(home).coef
+        self.cfg = _config_vector(config, self.mag_ned, home)
+        self.gcfg = _gps_config(config)
+        self.ss = np.zeros((n, N_SENSOR_STATE))
+        self._imu_rngs, self._gps_rngs = [], []
+        for i, s in enumerate(seeds):
+            imu_rng, gps_rng, bias = _streams(config, s)
+            self._imu_rngs.append(imu_rng)
+            self._gps_rngs.append(gps_rng)
+            self.ss[i, _SS_BIAS:_SS_BIAS + 6] = bias
+            self.ss[i, _SS_GPS:_SS_GPS + N_GPS_STATE] = _gps_state()
+        self.ss[:, _SS_IMU_LAST] = np.nan
+        self._rows = max(16, min(_NOISE_BLOCK, _BATCH_NOISE_VALUES // (_IMU_NOISE_COLS * n)))
+        self._gps_rows = max(4, min(_GPS_NOISE_BLOCK, self._rows // 8))
+        self.imu_noise = np.zeros((n, self._rows, _IMU_NOISE_COLS))
+        self.gps_noise = np.zeros((n, self._gps_rows, 6))
+        self.ss[:, _SS_IMU_ROW] = self._rows
+        self.ss[:, _SS_GPS + _G_ROW] = self._gps_rows
+        cap = int(math.ceil((config.gps_delay_s + 1.0 / config.gps_rate_hz) * rate_hz)) + 8
+        self.gps_buf = np.zeros((n, cap, 7))
+
+    @property
+    def n(self) -> int:
+        """Number of vehicles."""
+        return len(self.seeds)
+
+    def refill(self) -> int:
+        """Draw a new noise block for every vehicle that has used its block up; returns how
+        many blocks were drawn."""
+        drawn = 0
+        for i in np.flatnonzero(self.ss[:, _SS_IMU_ROW] >= self._rows):
+            self.imu_noise[i] = self._imu_rngs[i].standard_normal((self._rows,
+                                                                   _IMU_NOISE_COLS))
+            self.ss[i, _SS_IMU_ROW] = 0.0
+            drawn += 1
+        for i in np.flatnonzero(self.ss[:, _SS_GPS + _G_ROW] >= self._gps_rows):
+            self.gps_noise[i] = self._gps_rngs[i].standard_normal((self._gps_rows, 6))
+            self.ss[i, _SS_GPS + _G_ROW] = 0.0
+            drawn += 1
+        return drawn
+
+    def accel_bias(self) -> np.ndarray:
+        """Accelerometer biases (N, 3), m/s^2, a copy."""
+        return self.ss[:, _SS_BIAS:_SS_BIAS + 3].copy()
+
+    def gyro_bias(self) -> np.ndarray:
+        """Gyroscope biases (N, 3), rad/s, a copy."""
+        return self.ss[:, _SS_BIAS + 3:_SS_BIAS + 6].copy()
+
+    def sample(self, t: float, x: np.ndarray, force: np.ndarray, wind: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every sensor of every vehicle at ``t`` (s) from the plant states ``x`` (N, 17),
+        specific forces ``force`` (N, 3, body, m/s^2) and winds ``wind`` (N, 3, m/s NED).
+
+        Returns
+        -------
+        out : (N, _N_OUT) the IMU and truth vectors (layout _O_*: accel, gyro, mag, pressure
+            Pa, temperature K, pressure altitude m, truth quaternion, rates, position,
+            velocity, specific force, lat, lon, alt, airspeed)
+        fix : (N, N_GPS_OUT) the fixes (layout GPS_*), valid where ``has_fix``
+        has_fix : (N,) bool
+
+        Raises
+        ------
+        ValueError
+            If a vehicle's input is bad (naming the vehicle).
+        """
+        n = self.n
+        f = np.ascontiguousarray
+        x, force, wind = f(x, dtype=np.float64), f(force, dtype=np.float64), f(wind,
+                                                                              dtype=np.float64)
+        if x.shape != (n, N_STATE) or force.shape != (n, 3) or wind.shape != (n, 3):
+            raise ValueError(f"x, force and wind must be ({n}, {N_STATE}), ({n}, 3), ({n}, 3); "
+                             f"got {x.shape}, {force.shape}, {wind.shape}")
+        out = np.zeros((n, _N_OUT))
+        fix = np.zeros((n, N_GPS_OUT))
+        result = np.full(n, SAMPLE_NO_NOISE, dtype=np.int64)
+        while True:
+            _batch_sample(float(t), x, force, wind, self.ss, self.imu_noise, self.gps_buf,
+                          self.gps_noise, self.cfg, self.gcfg, self.geo, out, fix, result)
+            if not (result == SAMPLE_NO_NOISE).any():
+                break
+            self.refill()
+        bad = np.flatnonzero(result == SAMPLE_ERROR)
+        if bad.size:
+            raise ValueError(f"sensors of vehicle {int(bad[0])}: bad input (status "
+                             f"{int(out[bad[0], _O_STATUS])}) at t = {t} s")
+        return out, fix, result == SAMPLE_FIX
 
 
 def _array(name: str, value: Any, n: int) -> np.ndarray:
@@ -358,6 +645,46 @@ def _time(t: Any) -> float:
     return out
 
 
+_GPS_NOISE_BLOCK = 64  # GNSS noise rows (6 normals a fix) drawn per refill
+
+
+def _streams(config: SensorConfig, seed: int
+             ) -> tuple[np.random.Generator, np.random.Generator, np.ndarray]:
+    """The IMU and GNSS noise Generators of ``seed`` and the turn-on biases (accelerometer
+    m/s^2, gyroscope rad/s) drawn from the IMU's."""
+    imu_seq, gps_seq = np.random.SeedSequence(int(seed)).spawn(2)
+    imu_rng = np.random.default_rng(imu_seq)
+    gps_rng = np.random.default_rng(gps_seq)
+    accel_bias = config.accel_bias_init_std * imu_rng.standard_normal(3)
+    gyro_bias = config.gyro_bias_init_std * imu_rng.standard_normal(3)
+    return imu_rng, gps_rng, np.concatenate([accel_bias, gyro_bias])
+
+
+def _config_vector(c: SensorConfig, mag_ned: np.ndarray, home: Home) -> np.ndarray:
+    cfg = np.zeros(_N_CFG)
+    cfg[[_C_ACCEL, _C_GYRO, _C_MAG, _C_BARO, _C_ACCEL_RW, _C_GYRO_RW]] = (
+        c.accel_noise_std, c.gyro_noise_std, c.mag_noise_std, c.baro_noise_std,
+        c.accel_bias_rw, c.gyro_bias_rw)
+    cfg[_C_MAG_NED:_C_MAG_NED + 3] = mag_ned
+    cfg[_C_HOME_ALT] = home.alt_m
+    return cfg
+
+
+def _gps_config(c: SensorConfig) -> np.ndarray:
+    g = np.zeros(_N_GPS_CFG)
+    g[[_GC_PERIOD, _GC_DELAY, _GC_SH, _GC_SV, _GC_SVEL]] = (
+        1.0 / c.gps_rate_hz, c.gps_delay_s, c.gps_pos_noise_h, c.gps_pos_noise_v,
+        c.gps_vel_noise)
+    return g
+
+
+def _gps_state() -> np.ndarray:
+    g = np.zeros(N_GPS_STATE)
+    g[_G_NEXT] = -math.inf
+    g[_G_LAST] = -math.inf
+    return g
+
+
 class SensorSuite:
     """The vehicle's sensors, seeded and reproducible.
 
@@ -395,27 +722,16 @@ class SensorSuite:
         self.decimal_year = decimal_year
         self.mag_ned = magnetic_field_ned(home, decimal_year)  # gauss
         self._local = LocalGeodetic(home)  # fast path for truth at 250 Hz
-        imu_seq, gps_seq = np.random.SeedSequence(self.seed).spawn(2)
-        self._imu_rng = np.random.default_rng(imu_seq)
-        self._gps_rng = np.random.default_rng(gps_seq)
-        c = config
-        accel_bias = c.accel_bias_init_std * self._imu_rng.standard_normal(3)
-        gyro_bias = c.gyro_bias_init_std * self._imu_rng.standard_normal(3)
-        self._bias = np.concatenate([accel_bias, gyro_bias])  # walked in place
-        self._cfg = np.zeros(_N_CFG)
-        self._cfg[[_C_ACCEL, _C_GYRO, _C_MAG, _C_BARO, _C_ACCEL_RW, _C_GYRO_RW]] = (
-            c.accel_noise_std, c.gyro_noise_std, c.mag_noise_std, c.baro_noise_std,
-            c.accel_bias_rw, c.gyro_bias_rw)
-        self._cfg[_C_MAG_NED:_C_MAG_NED + 3] = self.mag_ned
-        self._cfg[_C_HOME_ALT] = home.alt_m
+        self._imu_rng, self._gps_rng, self._bias = _streams(config, self.seed)  # bias walked
+        self._cfg = _config_vector(config, self.mag_ned, home)
         self._noise = np.empty((0, _IMU_NOISE_COLS))
         self._noise_i = 0
         self._imu_last_t: float | None = None
-        # GNSS delay line: (t, pn, pe, pd, vn, ve, vd) floats, oldest first
-        self._gps_buf: deque[tuple[float, float, float, float, float, float, float]] = deque()
-        self._gps_period = 1.0 / c.gps_rate_hz
-        self._gps_next = -math.inf
-        self._gps_last_t = -math.inf
+        # GNSS receiver: the delay line as a ring of (t, pn, pe, pd, vn, ve, vd), grown on demand
+        self._gps_buf = np.zeros((64, 7))
+        self._gst = _gps_state()
+        self._gcfg = _gps_config(config)
+        self._gps_noise = np.empty((0, 6))
 
     def _run(self, t: float, x: np.ndarray, force: Any, wind: Any, flags: int
              ) -> tuple[np.ndarray, list[float]]:
@@ -555,22 +871,6 @@ class SensorSuite:
         """Current gyroscope bias in body FRD (rad/s), a copy."""
         return self._bias[3:6].copy()
 
-    def _delayed_truth(self, t_meas: float) -> tuple[float, ...] | None:
-        """(pn, pe, pd, vn, ve, vd) at `t_meas`, interpolated in the delay line; None before
-        its first sample."""
-        buf = self._gps_buf
-        while len(buf) >= 2 and buf[1][0] <= t_meas:
-            buf.popleft()
-        s0 = buf[0]
-        t0 = s0[0]
-        if t_meas < t0 - _T_EPS:
-            return None  # not yet `gps_delay_s` of history
-        if len(buf) == 1 or t_meas <= t0:
-            return s0[1:]
-        s1 = buf[1]
-        f = (t_meas - t0) / (s1[0] - t0)
-        return tuple(a + f * (b - a) for a, b in zip(s0[1:], s1[1:], strict=True))
-
     def gps(self, t: float, pos_ned: np.ndarray, vel_ned: np.ndarray) -> GpsReading | None:
         """Feed the GNSS receiver the truth at `t`; return a fix when one is due.
 
@@ -608,29 +908,37 @@ class SensorSuite:
 
     def _gps_core(self, t: float, pn: float, pe: float, pd: float, vn: float, ve: float,
                   vd: float) -> GpsReading | None:
-        """The GNSS receiver on finite floats (see `gps`)."""
-        if t < self._gps_last_t:
-            raise ValueError(f"t = {t} s is earlier than the previous GNSS sample")
-        self._gps_last_t = t
-        self._gps_buf.append((t, pn, pe, pd, vn, ve, vd))
-        if t < self._gps_next - _T_EPS:
+        """The GNSS receiver on finite floats (see `gps`): :func:`gps_into`."""
+        out = np.empty(N_GPS_OUT)
+        while True:
+            r = gps_into(t, pn, pe, pd, vn, ve, vd, self._gps_buf, self._gst, self._gcfg,
+                         self._gps_noise, self._local.coef, out)
+            if r == GPS_FULL:  # grow the ring, oldest first
+                buf, g = self._gps_buf, self._gst
+                order = (int(g[_G_HEAD]) + np.arange(buf.shape[0])) % buf.shape[0]
+                self._gps_buf = np.zeros((2 * buf.shape[0], 7))
+                self._gps_buf[:buf.shape[0]] = buf[order]
+                g[_G_HEAD] = 0.0
+            elif r == GPS_NO_NOISE:
+                self._gps_noise = self._gps_rng.standard_normal((_GPS_NOISE_BLOCK, 6))
+                self._gst[_G_ROW] = 0.0
+            elif r == GPS_BACKWARDS:
+                raise ValueError(f"t = {t} s is earlier than the previous GNSS sample")
+            else:
+                break
+        if r == GPS_NONE:
             return None
-        period = self._gps_period
-        self._gps_next = (math.floor(t / period + _T_EPS) + 1) * period
+        v = out.tolist()
+        lat, lon, alt = v[GPS_LAT], v[GPS_LON], v[GPS_ALT]
+        if v[GPS_FAR]:  # pymap3d itself, as LocalGeodetic.geodetic beyond EXACT_BEYOND_M
+            lat, lon, alt = self._local.geodetic(v[GPS_PN], v[GPS_PE], v[GPS_PD])
         c = self.config
-        delayed = self._delayed_truth(t - c.gps_delay_s)
-        if delayed is None:
-            return None
-        dn, de, dd, dvn, dve, dvd = delayed
-        n = self._gps_rng.standard_normal(6).tolist()
-        sh, sv, svel = c.gps_pos_noise_h, c.gps_pos_noise_v, c.gps_vel_noise
-        lat, lon, alt = self._local.geodetic(dn + n[0] * sh, de + n[1] * sh, dd + n[2] * sv)
         return GpsReading(
             time_s=t,
             lat_deg=lat,
             lon_deg=lon,
             alt_m=alt,
-            vel_ned=np.array((dvn + svel * n[3], dve + svel * n[4], dvd + svel * n[5])),
+            vel_ned=out[GPS_VN:GPS_VD + 1].copy(),
             eph_m=c.gps_eph_m,
             epv_m=c.gps_epv_m,
             fix_type=3,
@@ -732,7 +1040,7 @@ class SensorSuite:
             quaternion is not of unit norm, or `t` goes backwards. Nothing changes then.
         """
         t = _time(t)
-        if t < self._gps_last_t:  # before the IMU draws: nothing changes on this error
+        if t < self._gst[_G_LAST]:  # before the IMU draws: nothing changes on this error
             raise ValueError(f"t = {t} s is earlier than the previous GNSS sample")
         try:
             out, v = self._run(t, x, specific_force_body, wind_ned,

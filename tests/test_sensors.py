@@ -424,3 +424,51 @@ def test_sample_rejects_bad_inputs_naming_them_and_changes_nothing() -> None:
         suite.sample(-1.0, x, AT_REST, ZERO)
     imu, truth, _ = suite.sample(1.0, x, AT_REST, ZERO, truth=False)
     assert truth is None and imu.time_s == 1.0
+
+
+def test_batch_sensors_equal_each_vehicles_sensor_suite_bit_for_bit() -> None:
+    """BatchSensors (the compiled per-vehicle path of the closed loop) gives, vehicle by
+    vehicle, exactly what SensorSuite.sample gives for that vehicle's seed: IMU, truth and GNSS
+    fixes, past the first IMU noise block (1024 samples) and many GNSS noise blocks."""
+    from plant.sensors import GPS_ALT, GPS_LAT, GPS_LON, GPS_VN, BatchSensors
+
+    config = SensorConfig(gps_delay_s=0.1)
+    seeds = [0, 7, 123456]
+    batch = BatchSensors(config, HOME, seeds)
+    singles = [SensorSuite(config, HOME, seed=s) for s in seeds]
+    rng = np.random.default_rng(4)
+    n = len(seeds)
+    x = np.zeros((n, 17))
+    x[:, 6] = 1.0
+    fixes = 0
+    for k in range(1100):
+        t = k * IMU_DT
+        x[:, 0:6] += rng.normal(scale=0.05, size=(n, 6))
+        x[:, 6:10] += rng.normal(scale=0.01, size=(n, 4))
+        x[:, 6:10] /= np.linalg.norm(x[:, 6:10], axis=1)[:, None]
+        x[:, 10:13] = rng.normal(scale=0.3, size=(n, 3))
+        force = rng.normal(size=(n, 3)) + AT_REST
+        wind = rng.normal(size=(n, 3))
+        out, fix, has = batch.sample(t, x, force, wind)
+        for i, s in enumerate(singles):
+            imu, truth, gps = s.sample(t, x[i], force[i], wind[i])
+            np.testing.assert_array_equal(out[i, 0:3], imu.accel)
+            np.testing.assert_array_equal(out[i, 3:6], imu.gyro)
+            np.testing.assert_array_equal(out[i, 6:9], imu.mag)
+            assert out[i, 9] / 100.0 == imu.abs_pressure
+            assert out[i, 11] == imu.pressure_alt
+            assert out[i, 10] - 273.15 == imu.temperature
+            np.testing.assert_array_equal(out[i, 12:16], truth.quat)
+            np.testing.assert_array_equal(out[i, 22:25], truth.vel_ned)
+            assert (out[i, 28], out[i, 29], out[i, 30], out[i, 31]) == (
+                truth.lat_deg, truth.lon_deg, truth.alt_m, truth.airspeed)
+            assert bool(has[i]) == (gps is not None)
+            if gps is not None:
+                fixes += 1
+                assert (fix[i, GPS_LAT], fix[i, GPS_LON], fix[i, GPS_ALT]) == (
+                    gps.lat_deg, gps.lon_deg, gps.alt_m)
+                np.testing.assert_array_equal(fix[i, GPS_VN:GPS_VN + 3], gps.vel_ned)
+    assert fixes == n * 43  # 0.1 s .. 4.3 s
+    for i, s in enumerate(singles):
+        np.testing.assert_array_equal(batch.accel_bias()[i], s.accel_bias)
+        np.testing.assert_array_equal(batch.gyro_bias()[i], s.gyro_bias)
