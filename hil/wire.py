@@ -4,10 +4,15 @@ Plant -> FC: :func:`imu_to_hil_sensor`, :func:`gps_to_hil_gps`, :func:`truth_to_
 FC side: :func:`hil_sensor_to_imu`, :func:`hil_gps_to_gps`, :func:`hil_state_to_truth`.
 FC -> plant: :func:`command_to_hil_actuator_controls` and :func:`hil_actuator_controls_to_command`.
 
-Saucer actuator channel map of HIL_ACTUATOR_CONTROLS (configure a real PX4's outputs the same way):
-``controls[0]`` throttle 0..1, ``controls[1]`` roll vane pair, ``controls[2]`` pitch vane pair,
-``controls[3]`` yaw vanes, each -1..1 of full deflection; ``controls[4..15]`` unused (0, ignored).
-``mode`` bit 128 (MAV_MODE_FLAG_SAFETY_ARMED) = armed; ``flags`` bit 0 (value 1) = lockstep.
+Actuator channels of HIL_ACTUATOR_CONTROLS: ``controls[c.index]`` is channel ``c`` of
+:data:`plant.signals.ACTUATORS` (the saucer: throttle 0..1, roll, pitch and yaw vanes -1..1 of
+full deflection; configure a real PX4's outputs the same way); the controls beyond the table
+are sent 0 and ignored. ``mode`` bit 128 (MAV_MODE_FLAG_SAFETY_ARMED) = armed; ``flags`` bit 0
+(value 1) = lockstep.
+
+What the messages do to a value (float32 fields, integer fields and their rounding and
+clipping, microseconds of time) is :mod:`plant.link_resolution`, which these functions call
+and the offline closed loop reproduces (``tests/test_codec.py`` holds them equal).
 
 :func:`validate` checks a decoded message before anyone uses it: NaN, Inf or out-of-range values
 give a reason string (the message is then dropped, never applied).
@@ -17,7 +22,6 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,7 +31,9 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from hil.codec import codec_for  # noqa: E402
+from plant import link_resolution as lr  # noqa: E402
 from plant.readings import GpsReading, ImuReading, TruthSample, fast_constructor  # noqa: E402
+from plant.signals import ACTUATORS, N_ACTUATORS, ActuatorCommand  # noqa: E402
 
 if TYPE_CHECKING:  # plant.geodesy imports numba: kept off the import path of hil.link, so
     # that hil-plant and hil-fc open their links before loading it (hil/startup.py)
@@ -64,7 +70,7 @@ __all__ = [
     "validate_command",
 ]
 
-G0 = 9.80665  # standard gravity (m/s^2), for the mG fields of HIL_STATE_QUATERNION
+G0 = lr.G0  # standard gravity (m/s^2), for the mG fields of HIL_STATE_QUATERNION
 
 FIELDS_ACCEL = 0b111
 FIELDS_GYRO = 0b111000
@@ -91,32 +97,13 @@ LON_RANGE_E7 = (-1_800_000_000, 1_800_000_000)  # degE7
 QUAT_NORM_TOL = 0.1
 
 
-@dataclass(frozen=True, slots=True)
-class ActuatorCommand:
-    """One saucer actuator command as carried by HIL_ACTUATOR_CONTROLS.
-
-    throttle: rotor throttle 0..1; roll, pitch, yaw: vane deflections -1..1 of full;
-    armed: motors allowed to spin; time_usec: simulation time of the sensor sample answered (us).
-    """
-
-    throttle: float
-    roll: float
-    pitch: float
-    yaw: float
-    armed: bool
-    time_usec: int
-
-
 _make_command = fast_constructor(ActuatorCommand)
+_usec = lr.usec
+_clip_int = lr.round_clip
 
 
 def _deg_e7(deg: float) -> int:
-    return int(round(deg * 1e7))
-
-
-def _clip_int(value: float, lo: int, hi: int) -> int:
-    v = round(value)
-    return lo if v < lo else hi if v > hi else int(v)
+    return round(deg * 1e7)
 
 
 def _floats(v) -> list[float]:
@@ -141,7 +128,7 @@ def hil_sensor_fields(
     ax, ay, az = _floats(imu.accel)
     gx, gy, gz = _floats(imu.gyro)
     mx, my, mz = _floats(imu.mag)
-    return (int(round(imu.time_s * 1e6)), ax, ay, az, gx, gy, gz, mx, my, mz,
+    return (_usec(imu.time_s), ax, ay, az, gx, gy, gz, mx, my, mz,
             float(imu.abs_pressure), float(imu.diff_pressure), float(imu.pressure_alt),
             float(imu.temperature), fields, sensor_id)  # fmt: skip
 
@@ -159,7 +146,7 @@ def imu_to_hil_sensor(
 def hil_sensor_to_imu(msg: mavlink2.MAVLink_hil_sensor_message) -> ImuReading:
     """ImuReading (SI, hPa, gauss, body FRD) from a validated HIL_SENSOR."""
     return _make_imu(
-        msg.time_usec * 1e-6,  # time_s
+        msg.time_usec * lr.USEC,  # time_s
         np.array((msg.xacc, msg.yacc, msg.zacc)),  # accel
         np.array((msg.xgyro, msg.ygyro, msg.zgyro)),  # gyro
         np.array((msg.xmag, msg.ymag, msg.zmag)),  # mag
@@ -177,18 +164,15 @@ def hil_gps_fields(gps: GpsReading, *, gps_id: int = 0) -> tuple:
     cog = UINT16_MAX
     if speed >= 0.1:
         cog = _clip_int(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999)
+    lat, lon, alt, vn_cm, ve_cm, vd_cm, eph, epv = lr.gps_ints(
+        float(gps.lat_deg), float(gps.lon_deg), float(gps.alt_m), vn, ve, vd,
+        float(gps.eph_m), float(gps.epv_m))
     return (
-        int(round(gps.time_s * 1e6)),
+        _usec(gps.time_s),
         int(gps.fix_type),
-        _deg_e7(gps.lat_deg),
-        _deg_e7(gps.lon_deg),
-        int(round(gps.alt_m * 1000.0)),
-        _clip_int(gps.eph_m * 100.0, 0, UINT16_MAX),
-        _clip_int(gps.epv_m * 100.0, 0, UINT16_MAX),
+        lat, lon, alt, eph, epv,
         _clip_int(speed * 100.0, 0, UINT16_MAX - 1),
-        _clip_int(vn * 100.0, -32768, 32767),
-        _clip_int(ve * 100.0, -32768, 32767),
-        _clip_int(vd * 100.0, -32768, 32767),
+        vn_cm, ve_cm, vd_cm,
         cog,
         _clip_int(gps.satellites_visible, 0, 255),
         gps_id,
@@ -206,14 +190,16 @@ def gps_to_hil_gps(gps: GpsReading, *, gps_id: int = 0) -> mavlink2.MAVLink_hil_
 
 def hil_gps_to_gps(msg: mavlink2.MAVLink_hil_gps_message) -> GpsReading:
     """GpsReading (deg, m MSL, m/s NED, accuracies in m) from a validated HIL_GPS."""
+    lat, lon, alt, vn, ve, vd, eph, epv = lr.gps_values(
+        msg.lat, msg.lon, msg.alt, msg.vn, msg.ve, msg.vd, msg.eph, msg.epv)
     return GpsReading(
-        time_s=msg.time_usec * 1e-6,
-        lat_deg=msg.lat * 1e-7,
-        lon_deg=msg.lon * 1e-7,
-        alt_m=msg.alt * 1e-3,
-        vel_ned=np.array((msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01)),
-        eph_m=msg.eph * 0.01,
-        epv_m=msg.epv * 0.01,
+        time_s=msg.time_usec * lr.USEC,
+        lat_deg=lat,
+        lon_deg=lon,
+        alt_m=alt,
+        vel_ned=np.array((vn, ve, vd)),
+        eph_m=eph,
+        epv_m=epv,
         fix_type=int(msg.fix_type),
         satellites_visible=int(msg.satellites_visible),
     )
@@ -229,10 +215,10 @@ def hil_state_fields(truth: TruthSample) -> tuple:
     p, q, r = _floats(truth.rates)
     airspeed = _clip_int(truth.airspeed * 100.0, 0, UINT16_MAX)
     return (
-        int(round(truth.time_s * 1e6)),
+        _usec(truth.time_s),
         _floats(truth.quat),
         p, q, r,
-        _deg_e7(truth.lat_deg), _deg_e7(truth.lon_deg), int(round(truth.alt_m * 1000.0)),
+        _deg_e7(truth.lat_deg), _deg_e7(truth.lon_deg), round(truth.alt_m * 1000.0),
         _clip_int(vx * 100.0, -32768, 32767),
         _clip_int(vy * 100.0, -32768, 32767),
         _clip_int(vz * 100.0, -32768, 32767),
@@ -268,40 +254,51 @@ def hil_state_to_truth(
 
     Quantized as the wire carries it: about 1 cm in position, 1 cm/s in velocity.
     """
-    lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
+    lat, lon, alt = msg.lat * lr.DEG_E7, msg.lon * lr.DEG_E7, msg.alt * lr.MM
     w, x, y, z = msg.attitude_quaternion
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     pos = _local(origin).to_ned(lat, lon, alt)  # pymap3d to second order (hot path)
-    a = G0 / 1000.0
+    a = lr.MG
     return _make_truth(
-        msg.time_usec * 1e-6,  # time_s
+        msg.time_usec * lr.USEC,  # time_s
         np.array((w / norm, x / norm, y / norm, z / norm)),  # quat
         np.array((float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))),  # rates
         pos,  # pos_ned
-        np.array((msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)),  # vel_ned
+        np.array((msg.vx * lr.CM, msg.vy * lr.CM, msg.vz * lr.CM)),  # vel_ned
         lat, lon, alt,  # lat_deg, lon_deg, alt_m
         np.array((msg.xacc * a, msg.yacc * a, msg.zacc * a)),  # accel_body
-        msg.true_airspeed * 0.01,  # airspeed
+        msg.true_airspeed * lr.CM,  # airspeed
     )
 
 
-def validate_command(cmd: ActuatorCommand) -> str | None:
-    """Reason why ``cmd`` is not a valid saucer command, or None if it is."""
-    for name in ("throttle", "roll", "pitch", "yaw"):
-        value = getattr(cmd, name)
+def _channel_problem(values, where: str) -> str | None:
+    """Reason why channel values (ACTUATORS order) are not a valid command, or None."""
+    for c, value in zip(ACTUATORS, values):  # noqa: B905 (controls: 16, the table fewer)
         if not math.isfinite(value):
-            return f"{name} not finite ({value})"
-    if not 0.0 <= cmd.throttle <= 1.0:
-        return f"throttle {cmd.throttle} outside [0, 1]"
-    for name in ("roll", "pitch", "yaw"):
-        if not -1.0 <= getattr(cmd, name) <= 1.0:
-            return f"{name} {getattr(cmd, name)} outside [-1, 1]"
-    if cmd.time_usec < 0:
-        return f"time_usec {cmd.time_usec} negative"
+            return f"{where(c)} not finite ({value})"
+        if not c.lo <= value <= c.hi:
+            return f"{where(c)} {value} outside [{c.lo:g}, {c.hi:g}]"
     return None
 
 
-_NO_CONTROLS = [0.0] * 12
+def _name(c) -> str:
+    return c.name
+
+
+def _control(c) -> str:
+    return f"controls[{c.index}] {c.name}"
+
+
+def validate_command(cmd: ActuatorCommand) -> str | None:
+    """Reason why ``cmd`` is not a valid saucer command (a channel of
+    :data:`plant.signals.ACTUATORS` not finite or outside its range), or None if it is."""
+    reason = _channel_problem(cmd.values(), _name)
+    if reason is None and cmd.time_usec < 0:
+        return f"time_usec {cmd.time_usec} negative"
+    return reason
+
+
+_NO_CONTROLS = [0.0] * (16 - N_ACTUATORS)
 
 
 def hil_actuator_controls_fields(cmd: ActuatorCommand, *, lockstep: bool = True) -> tuple:
@@ -315,7 +312,7 @@ def hil_actuator_controls_fields(cmd: ActuatorCommand, *, lockstep: bool = True)
     reason = validate_command(cmd)
     if reason is not None:
         raise ValueError(f"invalid actuator command: {reason}")
-    controls = [float(cmd.throttle), float(cmd.roll), float(cmd.pitch), float(cmd.yaw)]
+    controls = [float(v) for v in cmd.values()]
     return (int(cmd.time_usec), controls + _NO_CONTROLS, ARMED_FLAG if cmd.armed else 0,
             LOCKSTEP_FLAG if lockstep else 0)
 
@@ -323,7 +320,8 @@ def hil_actuator_controls_fields(cmd: ActuatorCommand, *, lockstep: bool = True)
 def command_to_hil_actuator_controls(
     cmd: ActuatorCommand, *, lockstep: bool = True
 ) -> mavlink2.MAVLink_hil_actuator_controls_message:
-    """HIL_ACTUATOR_CONTROLS in the saucer channel map, with the armed and lockstep bits.
+    """HIL_ACTUATOR_CONTROLS in the channel map of :data:`plant.signals.ACTUATORS`, with the
+    armed and lockstep bits.
 
     Raises
     ------
@@ -336,11 +334,10 @@ def command_to_hil_actuator_controls(
 def hil_actuator_controls_to_command(
     msg: mavlink2.MAVLink_hil_actuator_controls_message,
 ) -> ActuatorCommand:
-    """ActuatorCommand from a validated HIL_ACTUATOR_CONTROLS (channels 0..3; others ignored)."""
-    c = msg.controls
-    # throttle, roll, pitch, yaw, armed, time_usec
-    return _make_command(float(c[0]), float(c[1]), float(c[2]), float(c[3]),
-                         bool(msg.mode & ARMED_FLAG), int(msg.time_usec))
+    """ActuatorCommand from a validated HIL_ACTUATOR_CONTROLS (the channels of
+    :data:`plant.signals.ACTUATORS`; the controls beyond them ignored)."""
+    return _make_command(*msg.controls[:N_ACTUATORS], bool(msg.mode & ARMED_FLAG),
+                         int(msg.time_usec))
 
 
 def is_lockstep(msg: mavlink2.MAVLink_hil_actuator_controls_message) -> bool:
@@ -459,16 +456,7 @@ def _reason_hil_state(msg: mavlink2.MAVLink_hil_state_quaternion_message) -> str
 def _validate_hil_actuator_controls(
     msg: mavlink2.MAVLink_hil_actuator_controls_message,
 ) -> str | None:
-    c = msg.controls
-    for i in range(4):
-        if not math.isfinite(c[i]):
-            return f"controls[{i}] not finite ({c[i]})"
-    if not 0.0 <= c[0] <= 1.0:
-        return f"controls[0] throttle {c[0]} outside [0, 1]"
-    for i in (1, 2, 3):
-        if not -1.0 <= c[i] <= 1.0:
-            return f"controls[{i}] vane {c[i]} outside [-1, 1]"
-    return None
+    return _channel_problem(msg.controls, _control)
 
 
 def _validate_no_inf(msg: object) -> str | None:

@@ -170,5 +170,10 @@ class ActuatorCommand:
     armed: bool = True
     time_usec: int = 0
 
+    def values(self) -> tuple[float, ...]:
+        """The channels' values in :data:`ACTUATORS` order (index ``c.index`` is channel
+        ``c``)."""
+        return (self.throttle, self.roll, self.pitch, self.yaw)
+
     def as_array(self) -> np.ndarray:
-        return np.array([self.throttle, self.roll, self.pitch, self.yaw])
+        return np.array(self.values())

@@ -7,11 +7,29 @@ import random
 import socket
 import struct
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hil.codec import codec_for, decode_frames
 from hil.link import Link
-from hil.wire import mavlink2
+from hil.wire import (
+    HIL_ACTUATOR_CONTROLS,
+    HIL_GPS,
+    HIL_SENSOR,
+    HIL_STATE_QUATERNION,
+    hil_actuator_controls_fields,
+    hil_actuator_controls_to_command,
+    hil_gps_fields,
+    hil_gps_to_gps,
+    hil_sensor_fields,
+    hil_sensor_to_imu,
+    hil_state_fields,
+    hil_state_to_truth,
+    mavlink2,
+)
+from plant.signals import ACTUATORS, ActuatorCommand
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -189,3 +207,129 @@ def test_send_fields_writes_what_send_writes():
         assert link.counters()["tx_dropped"] == 1
     finally:
         link.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# The wire's resolution is plant.link_resolution's (what the offline closed loop reproduces)
+
+_SIM_MAV = mavlink2.MAVLink(None, srcSystem=1, srcComponent=51)
+
+
+def _through_the_wire(codec, fields):
+    """The message hil-fc (or hil-plant) decodes from the frame of ``fields``."""
+    frame = codec.encode(fields, 0, 1, 51)
+    msgs, taken = decode_frames(frame)
+    assert taken == len(frame) and len(msgs) == 1
+    assert bytes(frame) == codec.cls(*fields).pack(_SIM_MAV)  # pymavlink writes the same
+    return msgs[0]
+
+
+def _times(_unused=None):
+    """Times (s): any, multiples of the 4 ms period, and ties of the microsecond rounding."""
+    return st.one_of(st.floats(0.0, 1e5), st.integers(0, 10**8).map(lambda k: k * 0.004),
+                     st.integers(0, 10**8).map(lambda k: (k + 0.5) * 1e-6))
+
+
+_finite = {"allow_nan": False, "allow_infinity": False}
+
+
+@settings(max_examples=300, deadline=None)
+@given(t=_times(None), v=st.lists(st.floats(-400.0, 400.0, **_finite), min_size=9, max_size=9),
+       p=st.floats(10.0, 1200.0), alt=st.floats(-900.0, 29_000.0), temp=st.floats(-80.0, 140.0))
+def test_hil_sensor_on_the_wire_is_link_resolution(t, v, p, alt, temp):
+    from plant import link_resolution as lr
+    from plant.readings import ImuReading
+
+    imu = ImuReading(t, np.array(v[0:3]), np.array(v[3:6]) / 4.0, np.array(v[6:9]) / 40.0,
+                     p, 0.0, alt, temp)
+    got = hil_sensor_to_imu(_through_the_wire(HIL_SENSOR, hil_sensor_fields(imu)))
+    want = np.array([*imu.accel, *imu.gyro, *imu.mag, p, alt, temp])
+    expect = np.empty_like(want)
+    lr.f32_into(want, expect)
+    compiled = np.empty_like(want)
+    lr.nb.f32_into(want, compiled)
+    out = np.array([*got.accel, *got.gyro, *got.mag, got.abs_pressure, got.pressure_alt,
+                    got.temperature])
+    assert out.tolist() == expect.tolist() == compiled.tolist()
+    assert got.time_s == lr.wire_time(t) == lr.nb.wire_time(t) == lr.seconds(lr.usec(t))
+    assert got.diff_pressure == 0.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(t=_times(None), lat=st.floats(-89.9, 89.9), lon=st.floats(-179.9, 179.9),
+       alt=st.floats(-900.0, 40_000.0),
+       vel=st.lists(st.floats(-400.0, 400.0, **_finite), min_size=3, max_size=3),
+       eph=st.floats(0.0, 800.0), epv=st.floats(0.0, 800.0))
+def test_hil_gps_on_the_wire_is_link_resolution(t, lat, lon, alt, vel, eph, epv):
+    """Fields rounded half to even, velocities clipped to int16 cm/s, accuracies to uint16
+    cm."""
+    from plant import link_resolution as lr
+    from plant.readings import GpsReading
+
+    fix = GpsReading(t, lat, lon, alt, np.array(vel), eph, epv, 3, 12)
+    got = hil_gps_to_gps(_through_the_wire(HIL_GPS, hil_gps_fields(fix)))
+    args = (lat, lon, alt, *vel, eph, epv)
+    out = (got.lat_deg, got.lon_deg, got.alt_m, *got.vel_ned.tolist(), got.eph_m, got.epv_m)
+    assert out == lr.gps_resolution(*args) == lr.nb.gps_resolution(*args)
+    assert got.time_s == lr.wire_time(t)
+    assert all(-327.68 <= x <= 327.67 for x in got.vel_ned)
+
+
+@settings(max_examples=200, deadline=None)
+@given(t=_times(None), q=st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4),
+       v=st.lists(st.floats(-400.0, 400.0, **_finite), min_size=9, max_size=9),
+       lat=st.floats(-89.9, 89.9), lon=st.floats(-179.9, 179.9), alt=st.floats(-900.0, 40_000.0))
+def test_hil_state_quaternion_on_the_wire_is_link_resolution(t, q, v, lat, lon, alt):
+    from plant import link_resolution as lr
+    from plant.geodesy import Home
+    from plant.readings import TruthSample
+
+    quat = np.array(q)
+    if np.linalg.norm(quat) < 0.1:
+        quat = np.array([1.0, 0.0, 0.0, 0.0])
+    quat /= np.linalg.norm(quat)
+    truth = TruthSample(t, quat, np.array(v[0:3]) / 5.0, np.zeros(3), np.array(v[3:6]), lat, lon,
+                        alt, np.array(v[6:9]), 3.0)
+    got = hil_state_to_truth(_through_the_wire(HIL_STATE_QUATERNION, hil_state_fields(truth)),
+                             Home(lat, lon, alt))
+    args = (truth.quat, truth.rates, lat, lon, alt, truth.vel_ned, truth.accel_body)
+    want, compiled = np.empty(16), np.empty(16)
+    lr.state_resolution(*args, want)
+    lr.nb.state_resolution(*args, compiled)
+    out = [*got.quat, *got.rates, got.lat_deg, got.lon_deg, got.alt_m, *got.vel_ned,
+           *got.accel_body]
+    assert out == want.tolist() == compiled.tolist()
+    assert got.time_s == lr.wire_time(t)
+
+
+@settings(max_examples=300, deadline=None)
+@given(t=st.integers(0, 2**63 - 1), armed=st.booleans(), u=st.lists(
+    st.floats(-1.0, 1.0), min_size=len(ACTUATORS), max_size=len(ACTUATORS)))
+def test_hil_actuator_controls_on_the_wire_is_link_resolution(t, armed, u):
+    from plant import link_resolution as lr
+
+    u = [min(c.hi, max(c.lo, x)) for c, x in zip(ACTUATORS, u, strict=True)]
+    cmd = ActuatorCommand(*u, armed, t)
+    got = hil_actuator_controls_to_command(_through_the_wire(
+        HIL_ACTUATOR_CONTROLS, hil_actuator_controls_fields(cmd)))
+    want, compiled = np.empty(len(u)), np.empty(len(u))
+    lr.command_resolution_into(np.array(u), want)
+    lr.nb.command_resolution_into(np.array(u), compiled)
+    assert list(got.values()) == want.tolist() == compiled.tolist()
+    assert (got.armed, got.time_usec) == (armed, t)
+
+
+@settings(max_examples=300, deadline=None)
+@given(lat0=st.floats(-89.0, 89.0), lon0=st.floats(-179.0, 179.0), alt0=st.floats(-500, 5000),
+       d=st.lists(st.floats(-0.05, 0.05), min_size=2, max_size=2), dh=st.floats(-500.0, 500.0))
+def test_geodetic_to_ned_is_pymap3d(lat0, lon0, alt0, d, dh):
+    """The flight controller's fix -> NED (compiled, and in Python) against pymap3d, within
+    about 5 km of the origin: 1e-8 m."""
+    import pymap3d
+
+    from plant import link_resolution as lr
+
+    point = (lat0 + d[0], lon0 + d[1], alt0 + dh)
+    ref = pymap3d.geodetic2ned(*point, lat0, lon0, alt0)
+    for f in (lr.geodetic_to_ned, lr.nb.geodetic_to_ned):
+        assert np.allclose(f(*point, lat0, lon0, alt0), ref, rtol=0.0, atol=1e-8)
