@@ -85,9 +85,9 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from controller.law import Estimate
 from plant.geodesy import Home, geodetic_to_ned, magnetic_field_ned
 from plant.readings import GpsReading, ImuReading
+from plant.signals import Estimate
 
 __all__ = ["EstimatorConfig", "Estimator", "REJECT_REASONS", "warm_up"]
 
@@ -386,7 +386,20 @@ _C_IMU_TIMEOUT, _C_MAG_TIMEOUT, _C_BARO_TIMEOUT, _C_GPS_TIMEOUT = 36, 37, 38, 39
 _C_POS_CONVERGED = 40
 _C_TWO = 41  # 2.0 at run time: x ** 2 as libm's pow, as CPython computes it (not x * x)
 _C_GAINS_AIR = 42  # kp_acc, ki_acc, kp_mag, ki_mag in the air
-N_CONFIG = 46
+_C_GPS_MIN_SATS, _C_GPS_MAX_EPH, _C_GPS_MAX_EPV = 46, 47, 48  # a usable fix
+_C_GPS_POS_STD_MIN, _C_GPS_VEL_VAR = 49, 50  # floor on eph (m), velocity variance (m/s)^2
+N_CONFIG = 51
+
+# The IMU sample as a vector (the flight computer's input, controller/flight_computer.py):
+# gyro (rad/s, 3), accelerometer (m/s^2, 3), magnetometer (gauss, 3), pressure altitude (m),
+# absolute pressure (hPa), temperature (degC); body FRD. Its time is passed beside it.
+IMU_GYRO, IMU_ACCEL, IMU_MAG = 0, 3, 6
+IMU_PRESSURE_ALT, IMU_ABS_PRESSURE, IMU_TEMPERATURE = 9, 10, 11
+N_IMU = 12
+# A GNSS fix as a vector: its time stamp (s), position NED about the estimator's home (m, 3),
+# velocity NED (m/s, 3), eph, epv (m), fix type, satellites visible.
+GPS_T, GPS_POS, GPS_VEL, GPS_EPH, GPS_EPV, GPS_FIX, GPS_SATS = 0, 1, 4, 7, 8, 9, 10
+N_GPS = 11
 
 N_HIST_COLS = 7  # t, pn, pe, pd, vn, ve, vd (each less the corrections up to then)
 
@@ -401,6 +414,14 @@ _R_MAG_MAGNITUDE = REJECT_REASONS.index("mag_magnitude")
 _R_BARO_INNOVATION = REJECT_REASONS.index("baro_innovation")
 _R_GPS_POS = REJECT_REASONS.index("gps_pos_innovation")
 _R_GPS_VEL = REJECT_REASONS.index("gps_vel_innovation")
+_R_GYRO_NONFINITE = REJECT_REASONS.index("gyro_nonfinite")
+_R_ACCEL_NONFINITE = REJECT_REASONS.index("accel_nonfinite")
+_R_MAG_NONFINITE = REJECT_REASONS.index("mag_nonfinite")
+_R_BARO_NONFINITE = REJECT_REASONS.index("baro_nonfinite")
+_R_GPS_NONFINITE = REJECT_REASONS.index("gps_nonfinite")
+_R_GPS_TIME = REJECT_REASONS.index("gps_time")
+_R_GPS_NO_FIX = REJECT_REASONS.index("gps_no_fix")
+_R_GPS_QUALITY = REJECT_REASONS.index("gps_quality")
 _REASON_INDEX = {name: i for i, name in enumerate(REJECT_REASONS)}
 
 # update_imu: the kernel's mode argument and its results
@@ -929,6 +950,75 @@ def _gps_step(st, hist, cnt, cfg, t, pn, pe, vn, ve, vd, r_pos, r_vel):
 
 
 @njit(cache=True, error_model="numpy")
+def _gps_fix(st, hist, cnt, cfg, gps):
+    """`Estimator.update_gps` on a fix vector (layout ``GPS_*``, position already NED about
+    home): the checks (non-finite, time stamp, fix type, quality; each rejection counted by
+    reason) and the fusion (`_gps_step`). Returns whether anything was fused."""
+    t = gps[GPS_T]
+    s = 0.0
+    for i in range(N_GPS):
+        s += gps[i]
+    if not s - s == 0.0:
+        cnt[_R_GPS_NONFINITE] += 1
+        return False
+    if not t > st[_S_T_GPS_STAMP]:
+        cnt[_R_GPS_TIME] += 1
+        return False
+    if int(gps[GPS_FIX]) < 3:
+        cnt[_R_GPS_NO_FIX] += 1
+        return False
+    eph, epv = gps[GPS_EPH], gps[GPS_EPV]
+    if (int(gps[GPS_SATS]) < cfg[_C_GPS_MIN_SATS] or eph > cfg[_C_GPS_MAX_EPH]
+            or epv > cfg[_C_GPS_MAX_EPV]):
+        cnt[_R_GPS_QUALITY] += 1
+        return False
+    floor = cfg[_C_GPS_POS_STD_MIN]
+    r_pos = (eph if eph > floor else floor) ** cfg[_C_TWO]
+    return _gps_step(st, hist, cnt, cfg, t, gps[GPS_POS], gps[GPS_POS + 1], gps[GPS_VEL],
+                     gps[GPS_VEL + 1], gps[GPS_VEL + 2], r_pos, cfg[_C_GPS_VEL_VAR])
+
+
+@njit(cache=True, error_model="numpy")
+def _finite3(v, i):
+    x = v[i] + v[i + 1] + v[i + 2]
+    return x - x == 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _imu_sample(st, hist, cnt, cfg, t, imu, out):
+    """`Estimator.update_imu` on an IMU vector (layout ``IMU_*``) of time ``t`` (s): the
+    checks of its slow path (a non-finite time, gyro or accelerometer rejects the sample, a
+    non-finite magnetometer or barometer only skips that sensor; each counted by reason), then
+    `_imu_step`. Returns `_ACCEPTED` (``out`` = position, velocity, quaternion, rates) or
+    `_REJECTED`."""
+    g = imu[IMU_GYRO:IMU_GYRO + 3]
+    a = imu[IMU_ACCEL:IMU_ACCEL + 3]
+    m = imu[IMU_MAG:IMU_MAG + 3]
+    baro = imu[IMU_PRESSURE_ALT]
+    status = _imu_step(st, hist, cnt, cfg, t, g, a, m, baro, _CHECK, out)
+    if status != _SLOW:
+        return status
+    if not t - t == 0.0:
+        cnt[_R_IMU_TIME] += 1
+        return _REJECTED
+    if not _finite3(imu, IMU_GYRO):
+        cnt[_R_GYRO_NONFINITE] += 1
+        return _REJECTED
+    if not _finite3(imu, IMU_ACCEL):
+        cnt[_R_ACCEL_NONFINITE] += 1
+        return _REJECTED
+    mode = _CHECKED
+    if not _finite3(imu, IMU_MAG):
+        cnt[_R_MAG_NONFINITE] += 1
+        mode |= _NO_MAG
+    if not baro - baro == 0.0:
+        cnt[_R_BARO_NONFINITE] += 1
+        mode |= _NO_BARO
+        baro = 0.0
+    return _imu_step(st, hist, cnt, cfg, t, g, a, m, baro, mode, out)
+
+
+@njit(cache=True, error_model="numpy")
 def _checks(st, cfg, now):
     """The boolean checks of `Estimator.health` (in the order of `_CHECK_NAMES`) at time `now`
     (s; NaN: the latest IMU time stamp seen, a non-finite one then counting as -inf)."""
@@ -988,14 +1078,89 @@ def warm_up() -> None:
     out = np.empty(13)
     _imu_step(st, hist, cnt, cfg, 0.0, v, v, v, 0.0, _CHECK, out)
     _gps_step(st, hist, cnt, cfg, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
+    _imu_sample(st, hist, cnt, cfg, 0.0, np.zeros(N_IMU), out)
+    _gps_fix(st, hist, cnt, cfg, np.zeros(N_GPS))
     _checks(st, cfg, 0.0)
     _healthy(st, cfg)
-    for kernel in (_imu_step, _gps_step, _checks, _healthy):
+    for kernel in (_imu_step, _gps_step, _imu_sample, _gps_fix, _checks, _healthy):
         kernel.disable_compile()
     _warm = True
 
 
 _warm = False
+
+
+def history_rows(config: EstimatorConfig) -> int:
+    """Rows of the GNSS delay history (for IMU rates up to 1 kHz)."""
+    return max(4, int(math.ceil(config.history_s * 1000.0)) + 2)
+
+
+def config_vector(home: Home, config: EstimatorConfig) -> np.ndarray:
+    """The kernels' tuning vector (N_CONFIG) of a configuration at a home (the expected
+    magnetic field and declination there, the barometric zero ``home.alt_m``)."""
+    mag = magnetic_field_ned(home, config.decimal_year)
+    declination = math.atan2(float(mag[1]), float(mag[0]))
+    mag_norm = float(np.linalg.norm(mag))
+    c = config
+    cfg = np.zeros(N_CONFIG)
+    cfg[_C_G] = c.gravity
+    cfg[_C_GAINS:_C_GAINS + 4] = (c.kp_acc, c.ki_acc, c.kp_mag, c.ki_mag)
+    cfg[_C_GAINS_STATIC:_C_GAINS_STATIC + 4] = (c.kp_acc_static, c.ki_acc_static,
+                                                c.kp_mag_static, c.ki_mag_static)
+    cfg[_C_STATIC_G2] = c.static_gyro_dev ** 2
+    cfg[_C_STATIC_A2] = c.static_accel_dev ** 2
+    cfg[_C_STARTUP_S], cfg[_C_STARTUP_GAIN] = c.startup_s, c.startup_gain
+    cfg[_C_ACCEL_GATE] = c.accel_gate * c.gravity
+    cfg[_C_MAG2_LO] = (max(0.0, 1.0 - c.mag_gate) * mag_norm) ** 2
+    cfg[_C_MAG2_HI] = ((1.0 + c.mag_gate) * mag_norm) ** 2
+    cfg[_C_GYRO_MAX], cfg[_C_ACCEL_MAX] = c.gyro_max, c.accel_max
+    cfg[_C_BIAS_MAX], cfg[_C_MAX_DT], cfg[_C_RES_TAU] = c.bias_max, c.max_dt, c.residual_tau_s
+    cfg[_C_ACCEL_NOISE], cfg[_C_BIAS_RW2] = c.accel_noise, c.accel_bias_rw ** 2
+    cfg[_C_CONVERGE_MIN_S] = c.converge_min_s
+    cfg[_C_TILT_OK] = math.sin(math.radians(c.tilt_converged_deg))
+    cfg[_C_HEAD_OK] = math.radians(c.heading_converged_deg)
+    cfg[_C_TILT_LOST] = math.sin(math.radians(max(10.0, 4.0 * c.tilt_converged_deg)))
+    cfg[_C_HEAD_LOST] = math.radians(max(20.0, 4.0 * c.heading_converged_deg))
+    cfg[_C_HOME_ALT] = home.alt_m
+    cfg[_C_BARO_VAR] = c.baro_std ** 2
+    cfg[_C_BARO_RESET_S] = c.baro_reset_s
+    cfg[_C_GATE2] = c.innovation_gate ** 2
+    cfg[_C_DECLINATION] = declination
+    cfg[_C_GATE], cfg[_C_GPS_DELAY] = c.innovation_gate, c.gps_delay_s
+    cfg[_C_GPS_RESET_S] = c.gps_reset_s
+    cfg[_C_IMU_TIMEOUT], cfg[_C_MAG_TIMEOUT] = c.imu_timeout_s, c.mag_timeout_s
+    cfg[_C_BARO_TIMEOUT], cfg[_C_GPS_TIMEOUT] = c.baro_timeout_s, c.gps_timeout_s
+    cfg[_C_POS_CONVERGED] = c.pos_converged_m
+    cfg[_C_TWO] = 2.0
+    cfg[_C_GAINS_AIR:_C_GAINS_AIR + 4] = (c.kp_acc_air, c.ki_acc_air, c.kp_mag_air,
+                                          c.ki_mag_air)
+    cfg[_C_GPS_MIN_SATS] = c.gps_min_satellites
+    cfg[_C_GPS_MAX_EPH], cfg[_C_GPS_MAX_EPV] = c.gps_max_eph, c.gps_max_epv
+    cfg[_C_GPS_POS_STD_MIN] = c.gps_pos_std_min
+    cfg[_C_GPS_VEL_VAR] = c.gps_vel_std ** 2
+    return cfg
+
+
+def reset_state(st: np.ndarray, hist: np.ndarray, cnt: np.ndarray,
+                config: EstimatorConfig) -> None:
+    """Forget everything: attitude, biases, position, history, health and counters (the
+    state vector, the history and the counters in place)."""
+    st[:] = 0.0
+    st[_S_Q] = 1.0
+    st[_S_T] = _NAN  # no IMU sample yet
+    st[_S_T_SEEN] = -math.inf
+    st[_S_T_ALIGN] = _NAN
+    st[_S_T_GYRO] = st[_S_T_MAG] = st[_S_T_BARO] = -math.inf
+    st[_S_T_GPS] = st[_S_T_GPS_STAMP] = -math.inf
+    st[_S_GPS_REJECT_SINCE] = st[_S_BARO_REJECT_SINCE] = _NAN
+    st[_S_TILT_RES] = st[_S_HEAD_RES] = 1.0  # rad: starts unconverged
+    var_big = 1.0e4  # m^2, (m/s)^2 before the first measurement
+    vb = config.accel_bias_init ** 2
+    for axis in range(3):
+        p = _S_P + 6 * axis
+        st[p:p + 6] = (var_big, 0.0, 0.0, var_big, 0.0, vb)
+    hist[:] = _NAN  # t NaN: no sample in that row
+    cnt[:] = 0
 
 
 class Estimator:
@@ -1035,42 +1200,9 @@ class Estimator:
         """Expected Earth field at home, NED (gauss)."""
         self.declination_rad: float = math.atan2(float(mag[1]), float(mag[0]))
         """Magnetic declination at home (rad, east positive)."""
-        mag_norm = float(np.linalg.norm(mag))
         # history for IMU rates up to 1 kHz; a lookup walks back only as far as the delay
-        self._n_hist = max(4, int(math.ceil(config.history_s * 1000.0)) + 2)
-        c = config
-        cfg = np.zeros(N_CONFIG)
-        cfg[_C_G] = c.gravity
-        cfg[_C_GAINS:_C_GAINS + 4] = (c.kp_acc, c.ki_acc, c.kp_mag, c.ki_mag)
-        cfg[_C_GAINS_STATIC:_C_GAINS_STATIC + 4] = (c.kp_acc_static, c.ki_acc_static,
-                                                    c.kp_mag_static, c.ki_mag_static)
-        cfg[_C_STATIC_G2] = c.static_gyro_dev ** 2
-        cfg[_C_STATIC_A2] = c.static_accel_dev ** 2
-        cfg[_C_STARTUP_S], cfg[_C_STARTUP_GAIN] = c.startup_s, c.startup_gain
-        cfg[_C_ACCEL_GATE] = c.accel_gate * c.gravity
-        cfg[_C_MAG2_LO] = (max(0.0, 1.0 - c.mag_gate) * mag_norm) ** 2
-        cfg[_C_MAG2_HI] = ((1.0 + c.mag_gate) * mag_norm) ** 2
-        cfg[_C_GYRO_MAX], cfg[_C_ACCEL_MAX] = c.gyro_max, c.accel_max
-        cfg[_C_BIAS_MAX], cfg[_C_MAX_DT], cfg[_C_RES_TAU] = c.bias_max, c.max_dt, c.residual_tau_s
-        cfg[_C_ACCEL_NOISE], cfg[_C_BIAS_RW2] = c.accel_noise, c.accel_bias_rw ** 2
-        cfg[_C_CONVERGE_MIN_S] = c.converge_min_s
-        cfg[_C_TILT_OK] = math.sin(math.radians(c.tilt_converged_deg))
-        cfg[_C_HEAD_OK] = math.radians(c.heading_converged_deg)
-        cfg[_C_TILT_LOST] = math.sin(math.radians(max(10.0, 4.0 * c.tilt_converged_deg)))
-        cfg[_C_HEAD_LOST] = math.radians(max(20.0, 4.0 * c.heading_converged_deg))
-        cfg[_C_HOME_ALT] = home.alt_m
-        cfg[_C_BARO_VAR] = c.baro_std ** 2
-        cfg[_C_BARO_RESET_S] = c.baro_reset_s
-        cfg[_C_GATE2] = c.innovation_gate ** 2
-        cfg[_C_DECLINATION] = self.declination_rad
-        cfg[_C_GATE], cfg[_C_GPS_DELAY] = c.innovation_gate, c.gps_delay_s
-        cfg[_C_GPS_RESET_S] = c.gps_reset_s
-        cfg[_C_IMU_TIMEOUT], cfg[_C_MAG_TIMEOUT] = c.imu_timeout_s, c.mag_timeout_s
-        cfg[_C_BARO_TIMEOUT], cfg[_C_GPS_TIMEOUT] = c.baro_timeout_s, c.gps_timeout_s
-        cfg[_C_POS_CONVERGED] = c.pos_converged_m
-        cfg[_C_TWO] = 2.0
-        cfg[_C_GAINS_AIR:_C_GAINS_AIR + 4] = (c.kp_acc_air, c.ki_acc_air, c.kp_mag_air,
-                                              c.ki_mag_air)
+        self._n_hist = history_rows(config)
+        cfg = config_vector(home, config)
         self._cfg = cfg
         self._st = np.zeros(N_STATE)
         self._hist = np.zeros((self._n_hist, N_HIST_COLS))
@@ -1081,23 +1213,7 @@ class Estimator:
     # ------------------------------------------------------------------ state handling
     def reset(self) -> None:
         """Forget everything: attitude, biases, position, history, health and counters."""
-        st = self._st
-        st[:] = 0.0
-        st[_S_Q] = 1.0
-        st[_S_T] = _NAN  # no IMU sample yet
-        st[_S_T_SEEN] = -math.inf
-        st[_S_T_ALIGN] = _NAN
-        st[_S_T_GYRO] = st[_S_T_MAG] = st[_S_T_BARO] = -math.inf
-        st[_S_T_GPS] = st[_S_T_GPS_STAMP] = -math.inf
-        st[_S_GPS_REJECT_SINCE] = st[_S_BARO_REJECT_SINCE] = _NAN
-        st[_S_TILT_RES] = st[_S_HEAD_RES] = 1.0  # rad: starts unconverged
-        var_big = 1.0e4  # m^2, (m/s)^2 before the first measurement
-        vb = self.config.accel_bias_init ** 2
-        for axis in range(3):
-            p = _S_P + 6 * axis
-            st[p:p + 6] = (var_big, 0.0, 0.0, var_big, 0.0, vb)
-        self._hist[:] = _NAN  # t NaN: no sample in that row
-        self._cnt[:] = 0
+        reset_state(self._st, self._hist, self._cnt, self.config)
         self._estimate = Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
                                   np.zeros(3))
 
@@ -1157,34 +1273,21 @@ class Estimator:
 
     # ------------------------------------------------------------------ IMU (hot path)
     def _update_imu_slow(self, reading: Any, out: np.ndarray) -> tuple[int, float]:
-        """Slow path of `update_imu` for a reading with a bad (or oddly typed) field: find
-        and count it, then run the kernel on the usable fields. Returns the kernel's result
-        and the time stamp."""
+        """Slow path of `update_imu` for a reading with a bad (or oddly typed) field: its
+        fields as an IMU vector (NaN for a malformed one), then the compiled checks that name
+        and count the bad field (`_imu_sample`). Returns the kernel's result and the time
+        stamp."""
         t = _finite(getattr(reading, "time_s", None))
-        if t is None:
-            self._reject("imu_time")
-            return _REJECTED, math.nan
-        gyro = _xyz(getattr(reading, "gyro", None))
-        if gyro is None:
-            self._reject("gyro_nonfinite")
-            return _REJECTED, t
-        accel = _xyz(getattr(reading, "accel", None))
-        if accel is None:
-            self._reject("accel_nonfinite")
-            return _REJECTED, t
-        mode = _CHECKED
-        mag = _xyz(getattr(reading, "mag", None))
-        if mag is None:
-            self._reject("mag_nonfinite")
-            mode |= _NO_MAG
-            mag = (0.0, 0.0, 0.0)
+        t = _NAN if t is None else t
+        imu = np.full(N_IMU, _NAN)
+        for i, name in ((IMU_GYRO, "gyro"), (IMU_ACCEL, "accel"), (IMU_MAG, "mag")):
+            v = _xyz(getattr(reading, name, None))
+            if v is not None:
+                imu[i:i + 3] = v
         baro = _finite(getattr(reading, "pressure_alt", None))
-        if baro is None:
-            self._reject("baro_nonfinite")
-            mode |= _NO_BARO
-            baro = 0.0
-        return _imu_step(self._st, self._hist, self._cnt, self._cfg, t, np.array(gyro),
-                         np.array(accel), np.array(mag), baro, mode, out), t
+        if baro is not None:
+            imu[IMU_PRESSURE_ALT] = baro
+        return _imu_sample(self._st, self._hist, self._cnt, self._cfg, t, imu, out), t
 
     def update_imu(self, reading: ImuReading) -> Estimate:
         """Fuse one IMU sample (gyro, accelerometer, magnetometer, barometer).
@@ -1236,39 +1339,26 @@ class Estimator:
             True when at least part of the fix (position or velocity) was fused; False when it
             was rejected (the reason is counted in `rejected`).
         """
-        c = self.config
         t = _finite(reading.time_s)
         lat, lon, alt = _finite(reading.lat_deg), _finite(reading.lon_deg), _finite(reading.alt_m)
         vel = _xyz(reading.vel_ned)
         eph, epv = _finite(reading.eph_m), _finite(reading.epv_m)
-        if None in (t, lat, lon, alt, vel, eph, epv):
+        fix = _finite(getattr(reading, "fix_type", None))
+        sats = _finite(getattr(reading, "satellites_visible", None))
+        if None in (t, lat, lon, alt, vel, eph, epv, fix, sats):
             self._reject("gps_nonfinite")
-            return False
-        if not t > self._st[_S_T_GPS_STAMP]:
-            self._reject("gps_time")
-            return False
-        try:
-            fix = int(reading.fix_type)
-            sats = int(reading.satellites_visible)
-        except (TypeError, ValueError):
-            self._reject("gps_nonfinite")
-            return False
-        if fix < 3:
-            self._reject("gps_no_fix")
-            return False
-        if sats < c.gps_min_satellites or eph > c.gps_max_eph or epv > c.gps_max_epv:
-            self._reject("gps_quality")
             return False
         try:
             pos = geodetic_to_ned(self.home, lat, lon, alt)
         except ValueError:
             self._reject("gps_nonfinite")
             return False
-        vn, ve, vd = vel
-        r_pos = max(eph, c.gps_pos_std_min) ** 2
-        r_vel = c.gps_vel_std ** 2
-        return bool(_gps_step(self._st, self._hist, self._cnt, self._cfg, t, float(pos[0]),
-                              float(pos[1]), vn, ve, vd, r_pos, r_vel))
+        gps = np.empty(N_GPS)
+        gps[GPS_T] = t
+        gps[GPS_POS:GPS_POS + 3] = pos
+        gps[GPS_VEL:GPS_VEL + 3] = vel
+        gps[GPS_EPH], gps[GPS_EPV], gps[GPS_FIX], gps[GPS_SATS] = eph, epv, fix, sats
+        return bool(_gps_fix(self._st, self._hist, self._cnt, self._cfg, gps))
 
     # ------------------------------------------------------------------ health
     def health(self, now_s: float | None = None) -> dict[str, Any]:

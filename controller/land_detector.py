@@ -22,19 +22,77 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+from numba import njit
+
 LNDMC_Z_VEL_MAX = 0.25  # m/s, PX4's default
 LNDMC_XY_VEL_MAX = 1.5  # m/s, PX4's default
 LNDMC_ROT_MAX_DEG = 20.0  # deg/s, PX4's default
 LNDMC_TRIG_TIME = 1.0  # s, PX4's default: the three stages take a third each
 LAND_ALT_MAX_M = 0.5  # m above home: close to the ground
 WIDEN = 2.5  # thresholds once the stage is reached (PX4)
+_ROT_MAX = math.radians(LNDMC_ROT_MAX_DEG)  # rad/s
 
 FLYING, GROUND_CONTACT, MAYBE_LANDED, LANDED = 0, 1, 2, 3
 STAGE_NAMES = ("flying", "ground contact", "maybe landed", "landed")
 
+# The detector's state: three floats at an offset ``o`` of a state vector (the flight
+# computer's, controller/flight_computer.py, or a LandDetector's own): the stage, when the next
+# stage's criteria began to hold (NaN: not holding) and when the current stage was reached
+# (NaN: never since the reset).
+LD_STAGE, LD_SINCE, LD_STAGE_T = 0, 1, 2
+N_LAND_STATE = 3
+
+
+@njit(cache=True, error_model="numpy")
+def land_reset(st, o):
+    """Flying, no stage pending (at take-off): the state at ``st[o:o + 3]``."""
+    st[o + LD_STAGE] = 0.0
+    st[o + LD_SINCE] = np.nan
+    st[o + LD_STAGE_T] = np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def land_update(st, o, t, pos, vel, rates, throttle, descending, hover_throttle,
+                trigger_time):
+    """Advance the detector (state ``st[o:o + 3]``) to time ``t`` (s) with the estimate
+    (``pos`` m about home, ``vel`` m/s NED, body ``rates`` rad/s), the last throttle command
+    (0..1) and whether a descent is commanded; returns the stage (:data:`FLYING` ...
+    :data:`LANDED`). The one implementation, compiled, behind :class:`LandDetector` and the
+    flight computer's step."""
+    stage = int(st[o + LD_STAGE])
+    prev = stage
+    widen = WIDEN if stage >= MAYBE_LANDED else 1.0
+    vz = abs(vel[2])
+    vxy = math.hypot(vel[0], vel[1])
+    contact = (descending and -pos[2] < LAND_ALT_MAX_M
+               and vz <= LNDMC_Z_VEL_MAX * widen and vxy <= LNDMC_XY_VEL_MAX
+               and throttle < hover_throttle)
+    rot = math.hypot(rates[0], rates[1])
+    quiet = throttle <= 0.1 * hover_throttle and rot <= _ROT_MAX * widen
+    # drop at once to the highest stage whose criteria still hold
+    while stage > FLYING and not (contact if stage == GROUND_CONTACT else (contact and quiet)):
+        stage -= 1
+        st[o + LD_SINCE] = np.nan
+    if stage < prev:
+        st[o + LD_STAGE] = stage
+        st[o + LD_STAGE_T] = t
+    hold_next = contact if stage == FLYING else (contact and quiet)
+    if stage < LANDED and hold_next:
+        if math.isnan(st[o + LD_SINCE]):
+            st[o + LD_SINCE] = t
+        if t - st[o + LD_SINCE] >= trigger_time / 3.0 - 1e-9:
+            st[o + LD_STAGE] = stage + 1
+            st[o + LD_STAGE_T] = t
+            st[o + LD_SINCE] = np.nan
+    else:
+        st[o + LD_SINCE] = np.nan
+    return int(st[o + LD_STAGE])
+
 
 class LandDetector:
-    """The three-stage land detector; :meth:`update` at every control step.
+    """The three-stage land detector on its own (the flight computer runs the same compiled
+    :func:`land_update` on its own state); :meth:`update` at every control step.
 
     Parameters
     ----------
@@ -49,13 +107,23 @@ class LandDetector:
             raise ValueError(f"trigger time must be positive, got {trigger_time}")
         self.hover_throttle = float(hover_throttle)
         self.trigger_time = float(trigger_time)
+        self._st = np.zeros(N_LAND_STATE)
         self.reset()
 
     def reset(self) -> None:
         """Flying, no stage pending (at take-off)."""
-        self.stage = FLYING
-        self._since: float | None = None  # when the next stage's criteria began to hold
-        self.stage_time: float | None = None  # when the current stage was reached
+        land_reset(self._st, 0)
+
+    @property
+    def stage(self) -> int:
+        """The stage reached (:data:`FLYING` ... :data:`LANDED`)."""
+        return int(self._st[LD_STAGE])
+
+    @property
+    def stage_time(self) -> float | None:
+        """When the current stage was reached (s), None if never since the reset."""
+        t = float(self._st[LD_STAGE_T])
+        return None if math.isnan(t) else t
 
     @property
     def ground_contact(self) -> bool:
@@ -66,28 +134,7 @@ class LandDetector:
         """Advance to time ``t`` (s) with the estimate (``pos_ned`` m about home, ``vel_ned``
         m/s, body ``rates`` rad/s), the last throttle command (0..1) and whether a descent is
         commanded; returns the stage (:data:`FLYING` ... :data:`LANDED`)."""
-        stage = self.stage
-        widen = WIDEN if stage >= MAYBE_LANDED else 1.0
-        vz = abs(float(vel_ned[2]))
-        vxy = math.hypot(float(vel_ned[0]), float(vel_ned[1]))
-        contact = (descending and -float(pos_ned[2]) < LAND_ALT_MAX_M
-                   and vz <= LNDMC_Z_VEL_MAX * widen and vxy <= LNDMC_XY_VEL_MAX
-                   and throttle < self.hover_throttle)
-        rot = math.hypot(float(rates[0]), float(rates[1]))
-        quiet = (throttle <= 0.1 * self.hover_throttle
-                 and rot <= math.radians(LNDMC_ROT_MAX_DEG) * widen)
-        holds = (contact, contact and quiet, contact and quiet)
-        # drop at once to the highest stage whose criteria still hold
-        while stage > FLYING and not holds[stage - 1]:
-            stage -= 1
-            self._since = None
-        if stage < self.stage:
-            self.stage, self.stage_time = stage, t
-        if stage < LANDED and holds[stage]:
-            if self._since is None:
-                self._since = t
-            if t - self._since >= self.trigger_time / 3.0 - 1e-9:
-                self.stage, self.stage_time, self._since = stage + 1, t, None
-        else:
-            self._since = None
-        return self.stage
+        f = np.ascontiguousarray
+        return land_update(self._st, 0, float(t), f(pos_ned, float), f(vel_ned, float),
+                           f(rates, float), float(throttle), bool(descending),
+                           self.hover_throttle, self.trigger_time)

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from controller.estimator import REJECT_REASONS, Estimator, EstimatorConfig
-from controller.law import Estimate
 from plant.frames import dcm, euler_to_quat, quat_to_euler
 from plant.geodesy import Home
 from plant.params import load_params
 from plant.readings import GpsReading, ImuReading
 from plant.sensors import SensorConfig, SensorSuite
+from plant.signals import Estimate
 from plant.sim import Simulator
 from plant.trim import resting_state, trim
 from tests import estimator_reference
