@@ -321,10 +321,11 @@ def step_gust_response(m: DesignModel, K: np.ndarray, params: SaucerParams,
     t = np.arange(1, int(round(duration_s / dt)) + 1) * dt
     modal = np.linalg.solve(vec, e.astype(complex))
     gain = np.expm1(np.outer(t, lam)) / lam  # (time, mode)
-    x = np.einsum("im,tm,mk->tik", vec, gain, modal).real  # (time, state, gust axis)
     att = [_FULL_KEEP.index(6), _FULL_KEEP.index(7), _FULL_KEEP.index(8)]
-    peak_att = np.max(np.abs(x[:, att, :]), axis=(0, 1))
-    peak_vane = np.max(np.abs(np.einsum("vi,tik->tvk", vanes, x)), axis=(0, 1))
+    rows = np.vstack([vec[att], vanes @ vec])  # attitude and vane outputs of each mode
+    y = ((rows[None, :, :] * gain[:, None, :]) @ modal).real  # (time, output, gust axis)
+    peak_att = np.max(np.abs(y[:, :3, :]), axis=(0, 1))
+    peak_vane = np.max(np.abs(y[:, 3:, :]), axis=(0, 1))
     worst = int(np.argmax(peak_att))
     return {"att_deg_per_mps": float(np.degrees(peak_att.max())),
             "vane_deg_per_mps": float(np.degrees(peak_vane.max())),

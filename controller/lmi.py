@@ -50,9 +50,14 @@ OPTIMAL, OPTIMAL_INACCURATE = "optimal", "optimal_inaccurate"
 #: Clarabel settings of every solve (its defaults otherwise).  One thread: the machines this
 #: runs on are shared, and the KKT systems here are too small to gain from more.  Without
 #: dynamic regularisation: with it the saucer's mixed design stalled at a dual residual of
-#: 1e-7 (status AlmostSolved); the static regularisation stays on.  Some problems whose
-#: optimum is not attained (minimal gamma with unbounded gains) need it: `FALLBACK_SETTINGS`.
-SOLVER_SETTINGS: dict[str, object] = {"max_threads": 1, "dynamic_regularization_enable": False}
+#: 1e-7 (status AlmostSolved); the static regularisation stays on.  Without iterative
+#: refinement of the KKT solves: with the dense blocks of the PSD cones each refinement step
+#: costs a product with the whole KKT matrix, a third of every iteration on the saucer's
+#: 8-vertex design, and it changed neither the iterations nor the optimum there (10 digits).
+#: Some problems whose optimum is not attained (minimal gamma with unbounded gains) need
+#: dynamic regularisation and refinement: `FALLBACK_SETTINGS`, Clarabel's defaults.
+SOLVER_SETTINGS: dict[str, object] = {"max_threads": 1, "dynamic_regularization_enable": False,
+                                      "iterative_refinement_enable": False}
 #: The second try when the first does not end optimal with every LMI holding.
 FALLBACK_SETTINGS: dict[str, object] = {"max_threads": 1}
 INFEASIBLE = ("infeasible", "infeasible_inaccurate")

@@ -60,9 +60,15 @@ def sigma_max(A: Matrix, B: Matrix, C: Matrix, D: Matrix, omega: float) -> float
     omega : float
         Frequency (rad/s).
     """
+    return float(_sigma_max_at(A, B, C, D, np.array([omega], dtype=float))[0])
+
+
+def _sigma_max_at(A: Matrix, B: Matrix, C: Matrix, D: Matrix, omegas: np.ndarray) -> np.ndarray:
+    """`sigma_max` at every frequency of `omegas` (rad/s), in one batched solve and SVD."""
     n = A.shape[0]
-    G = C @ np.linalg.solve(1j * omega * np.eye(n) - A, B.astype(complex)) + D
-    return float(np.linalg.norm(G, 2))
+    M = 1j * omegas[:, None, None] * np.eye(n) - A
+    G = C @ np.linalg.solve(M, np.broadcast_to(B.astype(complex), (omegas.size, *B.shape))) + D
+    return np.linalg.svd(G, compute_uv=False)[:, 0]
 
 
 def _initial_frequencies(A: Matrix) -> list[float]:
@@ -149,7 +155,8 @@ def hinf_norm(
     if B_.shape[1] == 0 or C_.shape[0] == 0:
         return 0.0
     d_norm = float(np.linalg.norm(D_, 2)) if D_.size else 0.0
-    lower = max([d_norm] + [sigma_max(A_, B_, C_, D_, w) for w in _initial_frequencies(A_)])
+    omegas = np.asarray(_initial_frequencies(A_), dtype=float)
+    lower = max(d_norm, float(np.max(_sigma_max_at(A_, B_, C_, D_, omegas))))
     if lower == 0.0:
         return 0.0
     for _ in range(max_iter):
@@ -157,9 +164,8 @@ def hinf_norm(
         freqs = _imaginary_axis_frequencies(A_, B_, C_, D_, gamma)
         if freqs.size == 0:
             return float((lower + gamma) / 2.0)
-        points = list(freqs)
-        points += [(lo + hi) / 2.0 for lo, hi in zip(freqs[:-1], freqs[1:], strict=True)]
-        new_lower = max(sigma_max(A_, B_, C_, D_, w) for w in points)
+        points = np.concatenate([freqs, (freqs[:-1] + freqs[1:]) / 2.0])
+        new_lower = float(np.max(_sigma_max_at(A_, B_, C_, D_, points)))
         if new_lower <= lower:
             # Eigenvalues flagged on the axis by rounding only: no frequency beats the bound.
             return float((lower + gamma) / 2.0)
