@@ -35,6 +35,14 @@ GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 RRD_FLUSH_S = 0.25  # the .rrd is handed to the OS this often (as the .tlog: TlogWriter)
 
 
+
+def _channel_help() -> str:
+    """The actuator channels on SERVO_OUTPUT_RAW, from the table (plant.signals.ACTUATORS)."""
+    from plant import signals
+
+    return ", ".join(f"servo{c.index + 1} {c.name} ({c.pwm_lo}-{c.pwm_hi} us = "
+                     f"{c.lo:g}..{c.hi:g})" for c in signals.ACTUATORS)
+
 def has_display() -> bool:
     """Whether a native viewer window can open (X11 or Wayland)."""
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
@@ -288,9 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Receive MAVLink from the flight controller, log every message raw to "
         "DIR/flight.tlog and show it in Rerun (saved to an .rrd; a native viewer is spawned "
         "when a display is available, or with --serve a web viewer on 127.0.0.1). "
-        "Actuators are read from SERVO_OUTPUT_RAW in the saucer channel map: servo1 "
-        "throttle (1000-2000 us = 0..1), servo2-4 roll, pitch, yaw vanes (1000-2000 us = "
-        "-1..1 of full deflection, 1500 us centre).",
+        f"Actuators are read from SERVO_OUTPUT_RAW: {_channel_help()}.",
     )
     m.add_argument(
         "--connect",

@@ -8,8 +8,9 @@ shows exactly what the station showed live. Entities (all scalars in SI units or
 ``position/altitude/``         ``local`` (-z of LOCAL_POSITION_NED), ``relative``
                                (GLOBAL_POSITION_INT), ``command`` (POSITION_TARGET_LOCAL_NED), m
 ``position/{north,east}``      LOCAL_POSITION_NED x, y (m)
-``actuators/``                 ``throttle`` 0..1, ``{roll,pitch,yaw}_vane`` -1..1
-                               (SERVO_OUTPUT_RAW servo1..4: see ``ground_station.tlog.PWM_*``)
+``actuators/``                 one per channel of ``plant.signals.ACTUATORS``: ``throttle``
+                               0..1, ``{roll,pitch,yaw}_vane`` -1..1 (SERVO_OUTPUT_RAW servo
+                               ``index + 1``, at ``Channel.pwm``)
 ``wind/{north,east,down}``     NAMED_VALUE_FLOAT ``wind_n/e/d`` or WIND_COV, m/s
 ``link/``                      ``rate_hz`` (messages in the last second), ``dropped`` (sequence
                                gaps), ``corrupt`` (bad frames), ``heartbeat_age_s``
@@ -36,6 +37,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ground_station.tlog import actuators_from_message, quaternion_to_euler_deg
+from plant import signals
 
 APPLICATION_ID = "saucer_hil"
 TRAIL_POINTS = 600
@@ -51,8 +53,8 @@ _GREEN = (44, 160, 44)
 _ORANGE = (255, 127, 14)
 _PURPLE = (148, 103, 189)
 _GREY = (127, 127, 127)
+_ACTUATOR_COLORS = (_GREY, _BLUE, _GREEN, _ORANGE, _PURPLE, _RED)
 
-_ACTUATOR_NAMES = ("throttle", "roll_vane", "pitch_vane", "yaw_vane")
 _MAV_RESULT = {
     0: "accepted",
     1: "temporarily rejected",
@@ -104,10 +106,8 @@ def _series_styles(rec: rr.RecordingStream) -> None:
         "position/altitude/command": ("altitude command", _RED),
         "position/north": ("north", _ORANGE),
         "position/east": ("east", _PURPLE),
-        "actuators/throttle": ("throttle", _GREY),
-        "actuators/roll_vane": ("roll vane", _BLUE),
-        "actuators/pitch_vane": ("pitch vane", _GREEN),
-        "actuators/yaw_vane": ("yaw vane", _ORANGE),
+        **{f"actuators/{c.name}": (c.name.replace("_", " "), _ACTUATOR_COLORS[
+            c.index % len(_ACTUATOR_COLORS)]) for c in signals.ACTUATORS},
         "wind/north": ("wind north", _BLUE),
         "wind/east": ("wind east", _GREEN),
         "wind/down": ("wind down", _ORANGE),
@@ -408,7 +408,7 @@ class TelemetryMapper:
         else:
             u = actuators_from_message(msg)
             if u is not None:
-                for name, value in zip(_ACTUATOR_NAMES, u, strict=True):
+                for name, value in zip(signals.ACTUATOR_NAMES, u, strict=True):
                     if math.isfinite(value):  # NaN: PWM 0, channel not used
                         log(f"actuators/{name}", rr.Scalars(value))
 

@@ -28,37 +28,23 @@ import numpy as np
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+from plant import signals  # noqa: E402
+from plant.signals import Channel  # noqa: E402
+
 _TS = struct.Struct(">Q")
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
 
-# Saucer channel map on SERVO_OUTPUT_RAW (servo1..4), as a PX4 PWM output would carry it:
-# servo1 throttle, 1000 us = 0 .. 2000 us = 1; servo2..4 roll, pitch, yaw vanes,
-# 1000 us = -1 (full deflection one way), 1500 us = 0, 2000 us = +1.
-PWM_MIN_US = 1000.0
-PWM_MAX_US = 2000.0
-PWM_CENTRE_US = 1500.0
+# The actuator channels on SERVO_OUTPUT_RAW (servo ``c.index + 1``, as a PX4 PWM output
+# carries them) and HIL_ACTUATOR_CONTROLS (``controls[c.index]``): plant.signals.ACTUATORS.
 
 
-def pwm_to_throttle(pwm_us: float) -> float:
-    """Throttle 0..1 from a PWM pulse width in us (1000 -> 0, 2000 -> 1), clipped.
-
-    0 us (MAVLink's "output not used") gives NaN.
-    """
-    if pwm_us == 0:
-        return math.nan
-    return min(1.0, max(0.0, (pwm_us - PWM_MIN_US) / (PWM_MAX_US - PWM_MIN_US)))
-
-
-def pwm_to_vane(pwm_us: float) -> float:
-    """Vane deflection -1..1 of full from a PWM pulse width in us (1500 -> 0), clipped.
-
-    0 us (MAVLink's "output not used") gives NaN.
-    """
-    if pwm_us == 0:
-        return math.nan
-    half = (PWM_MAX_US - PWM_MIN_US) / 2.0
-    return min(1.0, max(-1.0, (pwm_us - PWM_CENTRE_US) / half))
+def channel_from_pwm(c: Channel, pwm_us: float) -> float:
+    """Normalized value of channel ``c`` from a pulse width (us), clipped to the channel's
+    range (the actuator saturates there); NaN for 0 us (MAVLink's "output not used") or a
+    pulse outside 500..2500 us."""
+    v = c.value(pwm_us)
+    return v if math.isnan(v) else min(c.hi, max(c.lo, v))
 
 
 def frame_length(header: bytes) -> int | None:
@@ -220,20 +206,17 @@ def quaternion_to_euler_deg(q: tuple[float, float, float, float]) -> tuple[float
     return math.degrees(roll), math.degrees(pitch), math.degrees(yaw)
 
 
-def actuators_from_message(msg: object) -> tuple[float, float, float, float] | None:
-    """Normalized ``(throttle, roll vane, pitch vane, yaw vane)`` from SERVO_OUTPUT_RAW
-    (PWM, see ``PWM_*``) or HIL_ACTUATOR_CONTROLS (controls[0..3] as is); else ``None``."""
+def actuators_from_message(msg: object) -> tuple[float, ...] | None:
+    """Normalized values of the channels of :data:`plant.signals.ACTUATORS`, in its order, from
+    SERVO_OUTPUT_RAW (pulse widths, :func:`channel_from_pwm`) or HIL_ACTUATOR_CONTROLS (the
+    controls as they are); else ``None``."""
     kind = msg.get_type()
     if kind == "SERVO_OUTPUT_RAW":
-        return (
-            pwm_to_throttle(msg.servo1_raw),
-            pwm_to_vane(msg.servo2_raw),
-            pwm_to_vane(msg.servo3_raw),
-            pwm_to_vane(msg.servo4_raw),
-        )
+        return tuple(channel_from_pwm(c, getattr(msg, f"servo{c.index + 1}_raw"))
+                     for c in signals.ACTUATORS)
     if kind == "HIL_ACTUATOR_CONTROLS":
-        c = msg.controls
-        return float(c[0]), float(c[1]), float(c[2]), float(c[3])
+        controls = msg.controls
+        return tuple(float(controls[c.index]) for c in signals.ACTUATORS)
     return None
 
 

@@ -2,8 +2,21 @@
 
 Streams HIL_SENSOR (250 Hz), HIL_GPS (10 Hz), HIL_STATE_QUATERNION (ground truth, 250 Hz) and
 HEARTBEAT (1 Hz) to a flight controller (our ``hil-fc`` or a real PX4), and drives the plant's
-actuators from its HIL_ACTUATOR_CONTROLS (saucer channel map: throttle, roll, pitch and yaw
-vanes). Disarmed means the rotor stopped.
+actuators from its HIL_ACTUATOR_CONTROLS (``controls[c.index]`` is the plant's input ``c.index``
+for each channel ``c`` of :data:`plant.signals.ACTUATORS`: throttle, roll, pitch and yaw
+vanes). Disarmed means every channel at its neutral value (the rotor stopped).
+
+The scenario (``--scenario``) is honoured whole: its plant (perturbation), wind, sensors and
+its events (:class:`sim.events.Schedule`, the one the offline loop flies). With ``--commands
+all`` the flight commands of a flight from the ground (arm at the start, take-off to the
+scenario's altitude 1 s later, ``control.land_at``) go to the flight controller on the
+simulator link right before the HIL_SENSOR of their control step (COMMAND_LONG / COMMAND_INT,
+see ``hil.fc_process``), so that ``hil-fc`` applies them at that step as the offline loop does;
+``--commands land`` sends only the landing (a ground station takes off: ``hil-demo``); the
+default, ``none``, sends none (a ground station flies, as with PX4 SITL). The
+plant always starts on the ground (a flight controller arms there); a hover-start scenario is
+flown from the ground to its altitude. ``--log-csv`` writes the plant's state at every sensor
+period (full precision), for the HIL = offline comparison (``tests/test_parity.py``).
 
 Two pacings:
 
@@ -49,7 +62,6 @@ from hil.wire import (
     HIL_GPS,
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
-    ActuatorCommand,
     hil_actuator_controls_to_command,
     hil_gps_fields,
     hil_sensor_fields,
@@ -59,12 +71,17 @@ from hil.wire import (
 )
 from plant.params import load_params
 from plant.scenario import load_scenario
+from plant.signals import ACTUATOR_NAMES, ACTUATOR_NEUTRAL, ActuatorCommand
 
 log = logging.getLogger("hil-plant")
 
 SENSOR_HZ = 250
 PHYSICS_HZ = 1000
 TRUTH_EVERY = 1  # HIL_STATE_QUATERNION with every HIL_SENSOR (250 Hz)
+COMMANDS = ("all", "land", "none")  # --commands: which scenario flight commands are sent
+FLIGHT_EVENTS = {"all": ("arm", "takeoff", "land"), "land": ("land",), "none": ()}
+LOG_COLUMNS = ("t", "pn", "pe", "pd", "u", "v", "w", "qw", "qx", "qy", "qz", "p", "q", "r",
+               *ACTUATOR_NAMES, "armed")  # --log-csv: the state after each sensor period
 DEFAULT_LINK = "tcpin:127.0.0.1:4560"
 SPIN_S = 0.0003  # realtime: busy-wait at least this long before each period (7 % of a core)
 MAX_SPIN_S = 0.002  # ... and at most this (half a core); bounded, so allowed under SCHED_FIFO
@@ -161,11 +178,13 @@ class PlantServer:
 
     def __init__(self, link: Link, scenario, params, *, realtime: bool = False,
                  truth: bool = True, failsafe_timeout: float = 0.3, seed: int | None = None,
-                 start_on_ground: bool = True) -> None:
+                 start_on_ground: bool = True, commands: str = "none",
+                 log_csv: str | Path | None = None) -> None:
         from plant.geodesy import Home
         from plant.sensors import SensorConfig, SensorSuite
         from plant.sim import Simulator
         from plant.trim import resting_state
+        from sim.events import Schedule
 
         self.link = link
         self.scenario = scenario
@@ -181,7 +200,17 @@ class PlantServer:
                else SensorConfig.noiseless(**scenario.sensor_config))
         self.sensors = SensorSuite(cfg, home, seed=scenario.sensor_seed if seed is None
                                    else seed)
-        self.cmd = ActuatorCommand(0.0, 0.0, 0.0, 0.0, False, 0)
+        self.cmd = ActuatorCommand(*ACTUATOR_NEUTRAL.tolist(), False, 0)
+        if commands not in COMMANDS:
+            raise ValueError(f"commands must be one of {', '.join(COMMANDS)}, got {commands!r}")
+        flown = scenario if not start_on_ground else scenario.with_(initial_state="ground")
+        kinds = FLIGHT_EVENTS[commands]
+        self.schedule = Schedule.from_scenario(flown)
+        self._commands = [e for e in self.schedule if e.kind in kinds]  # still to send
+        self._log = None
+        if log_csv is not None:
+            self._log = open(log_csv, "w", buffering=1 << 16)  # noqa: SIM115 - closed in close()
+            self._log.write(",".join(LOG_COLUMNS) + "\n")
         self.stats = PlantStats()
         self.failsafe = False
         self._last_cmd_wall = -math.inf
@@ -209,10 +238,12 @@ class PlantServer:
 
     # ------------------------------------------------------------------ one sensor period
     def _u(self) -> np.ndarray:
+        """The plant's input: the command's channels by index, neutral when disarmed or in
+        the failsafe."""
         c = self.cmd
         if self.failsafe or not c.armed:
-            return np.zeros(4)
-        return np.array((c.throttle, c.roll, c.pitch, c.yaw))
+            return ACTUATOR_NEUTRAL.copy()
+        return np.array(c.values())
 
     def send_sensors(self) -> None:
         """Read the sensors at the current state and send the period's messages: HIL_GPS (when
@@ -222,7 +253,19 @@ class PlantServer:
         while it does (a flight controller flying on the truth, ``hil-fc --truth``, waits the
         few microseconds for it)."""
         self.link.cork()
+        if self._commands:
+            self._send_commands()
         self._period(self.sim, self.sensors, self.link.send_fields, self._sensors_sent)
+
+    def _send_commands(self) -> None:
+        """The scenario's flight commands due in this control step ([t, t + 1/SENSOR_HZ), as
+        ``Schedule.due`` gives them to the offline loop), before its HIL_SENSOR."""
+        t = self.sim.t
+        due = self.schedule.due(t, t + 1.0 / SENSOR_HZ)
+        for event in [e for e in self._commands if e in due]:
+            self._commands.remove(event)
+            self.link.send(scenario_command(event))
+            log.info("scenario: %s at t = %.3f s (event at %.3f s)", event.kind, t, event.t)
 
     def _sensors_sent(self) -> None:
         """The first write of a period: what was corked goes out, and the latency clock starts
@@ -257,6 +300,9 @@ class PlantServer:
         answered = False
         for m in msgs:
             if m.get_type() != "HIL_ACTUATOR_CONTROLS":
+                if m.get_type() == "COMMAND_ACK":
+                    log.info("flight controller: scenario command %d: result %d", m.command,
+                             m.result)
                 continue
             cmd = hil_actuator_controls_to_command(m)
             self.cmd = cmd
@@ -291,15 +337,35 @@ class PlantServer:
                         "(simulator link lost): throttle idle, vanes centred")
 
     def advance(self) -> None:
-        self.sim.step(self._u(), PHYSICS_HZ // SENSOR_HZ)
+        u = self._u()
+        self.sim.step(u, PHYSICS_HZ // SENSOR_HZ)
+        if self._log is not None:
+            x = self.sim.x
+            self._log.write(",".join(map(repr, (self.sim.t, *x[0:13].tolist(), *u.tolist(),
+                                                int(self.cmd.armed and not self.failsafe))))
+                            + "\n")
         self.stats.steps += 1
         self.stats.sim_time_s = self.sim.t
         if not math.isfinite(sum(self.sim.x.tolist())):  # NaN or Inf anywhere
             raise RuntimeError("plant state is no longer finite")
 
     # ------------------------------------------------------------------ loops
+    def _wait_for_flight_controller(self) -> None:
+        """A scenario that flies itself (``--commands``) starts when a flight controller is
+        connected, as PX4 SITL's lockstep simulator waits for PX4: its first command and
+        sample must reach it."""
+        told = False
+        while not self._stop and not self.link.connected:
+            self._heartbeat(time.perf_counter())
+            if not told:
+                told = True
+                log.info("scenario commands: waiting for a flight controller to start")
+            self._take(self.link.poll(0.05))
+
     def run(self, duration: float | None = None) -> dict:
         period = 1.0 / SENSOR_HZ
+        if self._commands:
+            self._wait_for_flight_controller()
         t_wall0 = time.perf_counter()
         next_t = t_wall0
         while not self._stop and (duration is None or self.sim.t < duration - 1e-9):
@@ -329,7 +395,17 @@ class PlantServer:
                 if start - next_t > 0.5:  # fell far behind (suspended): re-anchor
                     next_t = start
                 self.send_sensors()
-                self._take(self.link.poll(0.0))
+                answered = self._take(self.link.poll(0.0))
+                if not answered and not self.realtime and self._got_lockstep:
+                    # a lockstep flight controller answers each sample at once: the period
+                    # flies that answer (so the step it arms and takes off in flies its
+                    # command, as offline), waited for until the next period at most
+                    wait_end = next_t - self.stats.wake.margin_s
+                    while not answered and self.link.connected:
+                        left = wait_end - time.perf_counter()
+                        if left <= 0.0:
+                            break
+                        answered = self._take(self.link.poll(left))
                 self._check_failsafe()
                 if not self.realtime and self._got_lockstep and not self.link.connected:
                     self._got_lockstep = False
@@ -362,6 +438,31 @@ class PlantServer:
 
     def stop(self, *_args) -> None:
         self._stop = True
+
+    def close(self) -> None:
+        """Close the state log (what was logged is on disk)."""
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+
+def scenario_command(event) -> object:
+    """The simulator link's message of a scenario flight event (``hil.fc_process`` applies
+    it): arm COMPONENT_ARM_DISARM (COMMAND_LONG), take-off NAV_TAKEOFF (COMMAND_INT, frame
+    GLOBAL_RELATIVE_ALT, ``z`` the altitude above home in m: float32, the take-off altitude's
+    resolution on the wire), land NAV_LAND (COMMAND_LONG, here)."""
+    m = mavlink2
+    if event.kind == "arm":
+        return m.MAVLink_command_long_message(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0, 0, 0,
+                                              0, 0, 0, 0)
+    if event.kind == "takeoff":
+        return m.MAVLink_command_int_message(1, 1, m.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                             m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0.0, 0.0, 0.0,
+                                             math.nan, 0, 0, float(event.data["altitude_m"]))
+    if event.kind == "land":
+        return m.MAVLink_command_long_message(1, 1, m.MAV_CMD_NAV_LAND, 0, 0, 0, 0, math.nan,
+                                              math.nan, math.nan, math.nan)
+    raise ValueError(f"{event.kind!r} is not a flight command")
 
 
 def load_kernels() -> None:
@@ -413,6 +514,14 @@ def main(argv: list[str] | None = None) -> int:
                          "and SIGINT (atomically)")
     ap.add_argument("--seed", type=seed,
                     help="sensor noise seed, >= 0 (default: the scenario's)")
+    ap.add_argument("--commands", choices=COMMANDS, default="none",
+                    help="the scenario's flight commands sent to the flight controller: all "
+                         "(arm, take-off 1 s after the start, land at control.land_at), land "
+                         "(only the landing: a ground station takes off), none (default: a "
+                         "ground station flies, as with PX4 SITL)")
+    ap.add_argument("--log-csv", type=writable_file,
+                    help="write the plant's state after every sensor period here (CSV, full "
+                         "precision: " + ", ".join(LOG_COLUMNS) + ")")
     ap.add_argument("--bind", metavar="ADDR",
                     help="address a listening --link (tcpin:, udpin:) may bind beyond loopback "
                          "(default 127.0.0.1 only; see docs/safety.md)")
@@ -476,7 +585,8 @@ def main(argv: list[str] | None = None) -> int:
         except bad_input as exc:
             raise BadInputError(f"scenario {a.scenario}: {_one_line(exc)}") from exc
         return PlantServer(link, scenario, params, realtime=a.realtime, truth=not a.no_truth,
-                           failsafe_timeout=a.failsafe_timeout, seed=a.seed)
+                           failsafe_timeout=a.failsafe_timeout, seed=a.seed,
+                           commands=a.commands, log_csv=a.log_csv)
 
     loader = KernelLoader("hil-plant", build)
     loader.start()
@@ -501,6 +611,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if stats is None:  # stopped or failed before the run: the figures of no run
             stats = PlantStats().summary(link)
+        if holder:
+            holder[0].close()
         link.close()
         if a.stats and not isinstance(loader.error, BadInputError):
             write_json_atomic(a.stats, stats)

@@ -333,3 +333,55 @@ def test_geodetic_to_ned_is_pymap3d(lat0, lon0, alt0, d, dh):
     ref = pymap3d.geodetic2ned(*point, lat0, lon0, alt0)
     for f in (lr.geodetic_to_ned, lr.nb.geodetic_to_ned):
         assert np.allclose(f(*point, lat0, lon0, alt0), ref, rtol=0.0, atol=1e-8)
+
+
+def _with_a_fifth_channel(monkeypatch):
+    """plant.signals.ACTUATORS with one more row (a flap, 900..2100 us), as a fifth channel is
+    added: the table is all that changes."""
+    from plant import signals
+
+    flap = signals.Channel("flap", len(signals.ACTUATORS), -0.5, 1.0, 0.0, 900, 2100,
+                           "a fifth channel: flap, fraction of full deflection")
+    table = (*signals.ACTUATORS, flap)
+    monkeypatch.setattr(signals, "ACTUATORS", table)
+    monkeypatch.setattr(signals, "N_ACTUATORS", len(table))
+    monkeypatch.setattr(signals, "ACTUATOR_NAMES", tuple(c.name for c in table))
+    return table
+
+
+class _Command:
+    """A command of any number of channels (ActuatorCommand names its four)."""
+
+    def __init__(self, values, armed=True):
+        self._values, self.armed = tuple(values), armed
+
+    def values(self):
+        return self._values
+
+
+@pytest.mark.parametrize("extra_row", [False, True], ids=["table", "table+flap"])
+def test_every_channel_of_the_table_round_trips_servo_output_raw(monkeypatch, extra_row):
+    """hil-fc's SERVO_OUTPUT_RAW (telemetry) -> the station's decoding (tlog), channel by
+    channel of plant.signals.ACTUATORS, whatever its length; the station's help names them."""
+    from ground_station.cli import _channel_help
+    from ground_station.tlog import actuators_from_message
+    from hil.autopilot.telemetry import servo_output_raw
+    from plant import signals
+
+    table = _with_a_fifth_channel(monkeypatch) if extra_row else signals.ACTUATORS
+    rng = random.Random(len(table))
+    codec = codec_for(mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
+    for _ in range(200):
+        values = [rng.uniform(c.lo, c.hi) for c in table]
+        msg = servo_output_raw(123_456, _Command(values))
+        got = actuators_from_message(_through_the_wire(codec, codec.fields_of(msg)))
+        assert len(got) == len(table)
+        for c, v, g in zip(table, values, got, strict=True):
+            resolution = (c.hi - c.lo) / (c.pwm_hi - c.pwm_lo)  # 1 us of pulse
+            assert abs(g - v) <= 0.5 * resolution + 1e-12, c.name
+            assert getattr(msg, f"servo{c.index + 1}_raw") == c.pwm(v)
+    off = actuators_from_message(servo_output_raw(0, _Command([0.0] * len(table), armed=False)))
+    assert len(off) == len(table) and all(math.isnan(v) for v in off)  # disarmed: no pulse
+    help_text = _channel_help()
+    for c in table:
+        assert f"servo{c.index + 1} {c.name} ({c.pwm_lo}-{c.pwm_hi} us" in help_text

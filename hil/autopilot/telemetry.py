@@ -13,8 +13,10 @@ import time
 
 import numpy as np
 
-from hil.wire import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG, ActuatorCommand, mavlink2
+from hil.wire import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG, mavlink2
+from plant import signals
 from plant.geodesy import Home, local_geodetic
+from plant.signals import ActuatorCommand
 
 __all__ = [
     "DEFAULT_RATES_HZ",
@@ -45,7 +47,6 @@ GPS = S.MAV_SYS_STATUS_SENSOR_GPS
 PREARM = S.MAV_SYS_STATUS_PREARM_CHECK
 SENSORS = GYRO | ACCEL | MAG | BARO | GPS
 
-PWM_MIN, PWM_CENTRE, PWM_MAX = 1000, 1500, 2000
 
 # Streams a ground station gets without asking (Hz); SET_MESSAGE_INTERVAL changes them per link.
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -257,18 +258,18 @@ def gps_raw_int(hil_gps: object) -> object:
     )  # fmt: skip
 
 
+_SERVOS = 16  # servo1_raw .. servo16_raw
+
+
 def servo_output_raw(time_usec: int, cmd: ActuatorCommand | None) -> object:
-    """SERVO_OUTPUT_RAW of the saucer map: servo1 throttle 1000..2000 us, servo2..4 roll, pitch,
-    yaw vanes 1000..2000 us centred at 1500; 0 us (no pulse) when disarmed."""
-    if cmd is None or not cmd.armed:
-        pwm = [0, 0, 0, 0]
-    else:
-        pwm = [int(round(PWM_MIN + (PWM_MAX - PWM_MIN) * cmd.throttle))]
-        half = (PWM_MAX - PWM_MIN) / 2.0
-        pwm += [int(round(PWM_CENTRE + half * v)) for v in (cmd.roll, cmd.pitch, cmd.yaw)]
-    return mavlink2.MAVLink_servo_output_raw_message(
-        int(time_usec) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0
-    )
+    """SERVO_OUTPUT_RAW: servo ``c.index + 1`` carries channel ``c`` of
+    :data:`plant.signals.ACTUATORS` at its pulse width (``Channel.pwm``: the saucer's throttle
+    and vanes 1000..2000 us); 0 us (no pulse) when disarmed and on the servos beyond the
+    table."""
+    pwm = [0] * _SERVOS
+    if cmd is not None and cmd.armed:  # (the table read now: tests/test_codec.py adds a row)
+        pwm[:signals.N_ACTUATORS] = signals.to_pwm(cmd.values())
+    return mavlink2.MAVLink_servo_output_raw_message(int(time_usec) & 0xFFFFFFFF, 0, *pwm)
 
 
 def home_position(home: Home, home_ned: np.ndarray, time_usec: int) -> object:
