@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from harness.shim import Impairment, Shim
+from hil.autopilot.params import MAV_TYPES, decode_value, encode_value
 from hil.fc_process import SIM_LOSS_S
 from tests.hil_helpers import BIN, GroundClient, free_port, process
 
@@ -206,11 +207,13 @@ class Station(GroundClient):
         return self.pump(timeout, lambda m: m.get_type() == "HEARTBEAT"
                          and m.get_srcComponent() == 1 and m.custom_mode == custom_mode)
 
-    def set_param(self, name: str, value: float) -> None:
+    def set_param(self, name: str, value: float, kind: str = "REAL32") -> None:
+        """PARAM_SET in the parameter's type (``kind``: REAL32 or INT32, PX4's encoding)."""
         for _ in range(10):
-            self.m.mav.param_set_send(1, 1, name.encode(), value, MAV.MAV_PARAM_TYPE_REAL32)
+            self.m.mav.param_set_send(1, 1, name.encode(), encode_value(kind, value),
+                                      MAV_TYPES[kind])  # fmt: skip
             if self.pump(0.5, lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name
-                         and abs(m.param_value - value) < 1e-6):
+                         and abs(decode_value(m.param_type, m.param_value) - value) < 1e-6):
                 return
         raise AssertionError(f"{name} not set")
 
@@ -373,15 +376,15 @@ def test_ground_link_lost_hold_then_land_regained_operator_takes_over(tmp_path, 
          process(_fc(f"tcp:127.0.0.1:{port}", [f"udpout:127.0.0.1:{shim.port}"]), env,
                  tmp_path / "fc.log"):  # fmt: skip
         assert st.pump(20, lambda m: m.get_type() == "HEARTBEAT")
-        st.set_param("COM_DL_LOSS_T", 1.0)
+        st.set_param("COM_DL_LOSS_T", 5, "INT32")  # PX4's minimum
         st.set_param("COM_DLL_HOLD_T", 3.0)
         st.arm_and_takeoff(8.0)
         _hover_until(st, 7.5, 30)
         shim.set(down=Impairment(drop=1.0))  # nothing from the ground reaches the FC
         cut = time.monotonic()
-        lost = st.wait_text("ground link lost", 5.0, since=cut)
+        lost = st.wait_text("ground link lost", 8.0, since=cut)
         hold_mode = st.wait_mode(AUTO_LOITER, 1.0)
-        landing = st.wait_text("link still lost, landing", 10.0, since=cut)
+        landing = st.wait_text("link still lost, landing", 14.0, since=cut)
         land_mode = st.wait_mode(AUTO_LAND, 1.0)
         alt_at_landing = st.altitude()
         shim.set(down=Impairment())  # the link returns
@@ -392,11 +395,11 @@ def test_ground_link_lost_hold_then_land_regained_operator_takes_over(tmp_path, 
         alt_held = st.altitude()
         land = st.command(MAV.MAV_CMD_NAV_LAND, *([math.nan] * 7))
     assert lost is not None, st.texts
-    print(f"ground link cut: failsafe hold after {lost - cut:.3f} s (COM_DL_LOSS_T 1.0 s), "
+    print(f"ground link cut: failsafe hold after {lost - cut:.3f} s (COM_DL_LOSS_T 5 s), "
           f"landing {landing - cut:.3f} s after the cut (COM_DLL_HOLD_T 3 s of sim time), "
           f"regained reported {regained - back:.3f} s after the link returned")
     # silence counts from the last message heard, up to one 0.1 s heartbeat before the cut
-    assert 0.85 <= lost - cut < 1.35, lost - cut
+    assert 4.85 <= lost - cut < 5.35, lost - cut
     assert hold_mode and landing is not None and land_mode
     assert regained is not None
     assert ack is not None and ack.result == MAV.MAV_RESULT_ACCEPTED and holding

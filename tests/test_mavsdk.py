@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil.autopilot.params import MAV_TYPES, decode_value, encode_value
 from hil.link import Link
 from hil.wire import (
     gps_to_hil_gps,
@@ -335,11 +336,13 @@ class Gcs:
         assert ack.command == cmd
         return ack.result
 
-    def set_param(self, name: str, value: float) -> float:
+    def set_param(self, name: str, value: float, kind: str = "REAL32") -> float:
+        """PARAM_SET in the parameter's type (``kind``: REAL32 or INT32, PX4's encoding)."""
         self.last.pop("PARAM_VALUE", None)
-        self.link.send(mavlink2.MAVLink_param_set_message(1, 1, name.encode(), value, 9))
+        self.link.send(mavlink2.MAVLink_param_set_message(
+            1, 1, name.encode(), encode_value(kind, value), MAV_TYPES[kind]))  # fmt: skip
         pv = self.until(lambda g: g.last.get("PARAM_VALUE"), 3.0, f"PARAM_VALUE {name}")
-        return pv.param_value
+        return decode_value(pv.param_type, pv.param_value)
 
 
 @pytest.mark.timeout(60)
@@ -348,7 +351,7 @@ def test_ground_link_loss_holds_then_lands_and_disarms(rig):
     gcs = Gcs(gcs_port)
     try:
         gcs.until(lambda g: g.link.peer is not None and g.last.get("HEARTBEAT"), 10.0, "FC")
-        assert gcs.set_param("COM_DL_LOSS_T", 1.0) == 1.0
+        assert gcs.set_param("COM_DL_LOSS_T", 5, "INT32") == 5  # PX4's minimum (INT32)
         assert gcs.set_param("COM_DLL_HOLD_T", 1.0) == 1.0
         assert gcs.set_param("MIS_TAKEOFF_ALT", 2.0) == 2.0
 
@@ -364,9 +367,9 @@ def test_ground_link_loss_holds_then_lands_and_disarms(rig):
         assert 1.8 < plant.max_alt < 2.4
         gcs.heartbeats = False  # the ground station goes silent
         t0 = time.monotonic()
-        gcs.until(lambda g: any("link lost" in t for t in g.texts), 5.0, "link-loss failsafe")
+        gcs.until(lambda g: any("link lost" in t for t in g.texts), 8.0, "link-loss failsafe")
         gcs.until(lambda g: g.landed_state() == 4, 5.0, "landing after the hold")
-        assert time.monotonic() - t0 > 1.5  # 1 s of silence, then 1 s of hold
+        assert time.monotonic() - t0 > 5.5  # 5 s of silence, then 1 s of hold
         gcs.until(lambda g: g.landed_state() == 1 and not g.armed(), 20.0, "landed, disarmed")
         assert -plant.z < 0.05
     finally:

@@ -11,19 +11,23 @@ from __future__ import annotations
 import asyncio
 import math
 import socket
+import struct
 import time
 
 import numpy as np
 import pytest
 
+from controller.modes import FlightState
+from hil.autopilot import heartbeat as hb
 from hil.autopilot import rate_limit
-from hil.autopilot.params import REAL32, default_registry
+from hil.autopilot.params import MAV_TYPES, default_registry
 from hil.wire import mavlink2
 from tests.hil_helpers import free_port
 from tests.test_streams import capture, interval_command, measured_rates, vehicle
 
 pytestmark = pytest.mark.timeout(120)
 M = mavlink2
+REAL32 = M.MAV_PARAM_TYPE_REAL32
 ACCEPTED, DENIED, UNSUPPORTED = (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED,
                                  M.MAV_RESULT_UNSUPPORTED)  # fmt: skip
 
@@ -240,12 +244,14 @@ def test_home_position_answered_in_flight(fc):
 # ----------------------------------------------------------------------------- parameters
 
 INF = math.inf
+INT32 = M.MAV_PARAM_TYPE_INT32
 # PX4's definitions of the parameters the autopilot serves, read in PX4-Autopilot's sources
-# (navigator/mission_params.c, navigator/navigator_params.c, commander/commander_params.c,
-# mc_pos_control/multicopter_*_params.c): (type, minimum, maximum); no bound: infinite.
+# (navigator/mission_params.c, navigator/navigator_params.c, commander/commander_params.yaml,
+# mc_pos_control/multicopter_*_params.c): (type, minimum, maximum); no bound: infinite; an
+# enumeration's bounds are its lowest and highest value.
 PX4_DEFINITIONS = {
     "MIS_TAKEOFF_ALT": (REAL32, 0.0, 80.0),
-    "COM_DL_LOSS_T": (M.MAV_PARAM_TYPE_INT32, 5.0, 300.0),
+    "COM_DL_LOSS_T": (INT32, 5.0, 300.0),  # commander_params.yaml: int32, default 10 s
     "COM_DISARM_LAND": (REAL32, -INF, INF),
     "COM_DISARM_PRFLT": (REAL32, -INF, INF),
     "MPC_TKO_SPEED": (REAL32, 1.0, 5.0),
@@ -261,15 +267,23 @@ PX4_DEFINITIONS = {
     "MPC_HOLD_DZ": (REAL32, 0.0, 1.0),  # default 0.1
     "MPC_HOLD_MAX_XY": (REAL32, 0.0, 3.0),  # default 0.8 m/s
     "MPC_MAN_Y_MAX": (REAL32, 0.0, 400.0),  # default 150 deg/s
-    "COM_RC_LOSS_T": (REAL32, 0.0, 35.0),  # commander_params.c, default 0.5 s
-    "COM_FAIL_ACT_T": (REAL32, 0.0, 25.0),  # commander_params.c, default 5 s
-    "COM_OF_LOSS_T": (REAL32, 0.0, 60.0),  # commander_params.c, default 1.0 s
+    "COM_RC_LOSS_T": (REAL32, 0.0, 35.0),  # commander_params.yaml, default 0.5 s
+    "COM_FAIL_ACT_T": (REAL32, 0.0, 25.0),  # commander_params.yaml, default 5 s
+    "COM_OF_LOSS_T": (REAL32, 0.0, 60.0),  # commander_params.yaml, default 1.0 s
+    # commander_params.yaml: enum (int32), default 0: 0 Position, 1 Altitude, 2 Stabilized,
+    # 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm
+    "COM_OBL_RC_ACT": (INT32, 0.0, 7.0),
+    # commander_params.yaml: enum (int32), default 2, min 1, max 6: 1 Hold, 2 Return, 3 Land,
+    # 5 Terminate, 6 Disarm
+    "NAV_RCL_ACT": (INT32, 1.0, 6.0),
 }
+# PX4 defaults held exactly (commander_params.yaml)
+PX4_DEFAULTS = {"COM_DL_LOSS_T": 10, "COM_OBL_RC_ACT": 0, "NAV_RCL_ACT": 2, "COM_OF_LOSS_T": 1.0,
+                "COM_RC_LOSS_T": 0.5, "COM_FAIL_ACT_T": 5.0, "COM_DISARM_LAND": 2.0,
+                "COM_DISARM_PRFLT": 10.0}  # fmt: skip
 # where the autopilot differs, and why (params.default_registry's docstring says so too)
 DEVIATIONS = {
-    "COM_DL_LOSS_T": "REAL32 from 1 s: the tests cut a ground link for a second",
     "COM_DLL_HOLD_T": "the saucer's own: hold time before landing after a link loss",
-    "COM_OBL_RC_ACT": "INT32 in PX4 (0 Position .. 7 Disarm); REAL32 0-5 here, no Terminate/Disarm",
 }
 PX4_PREFIXES = ("COM_", "MPC_", "NAV_", "MIS_", "RTL_", "SYS_", "MC_", "EKF2_", "CA_")
 
@@ -277,16 +291,41 @@ PX4_PREFIXES = ("COM_", "MPC_", "NAV_", "MIS_", "RTL_", "SYS_", "MC_", "EKF2_", 
 def test_parameters_have_px4s_names_types_and_ranges():
     reg = default_registry()
     for name in reg.names():
-        if not name.startswith(PX4_PREFIXES):
+        if not name.startswith(PX4_PREFIXES) or name in DEVIATIONS:
             continue
         spec = reg.spec(name)
-        if name in DEVIATIONS:
-            continue
         assert name in PX4_DEFINITIONS, f"{name}: not a PX4 parameter verified here"
         ptype, lo, hi = PX4_DEFINITIONS[name]
-        assert ptype == REAL32, name
+        assert MAV_TYPES[spec.kind] == ptype, name
         assert lo <= spec.minimum <= spec.default <= spec.maximum <= hi, (name, spec)
+        if name in PX4_DEFAULTS:
+            assert spec.default == PX4_DEFAULTS[name] and type(reg.get(name)) is type(
+                PX4_DEFAULTS[name]), name  # fmt: skip
     assert set(PX4_DEFINITIONS) - set(DEVIATIONS) <= set(reg.names())
+    # COM_OBL_RC_ACT: PX4's values 0..5 with PX4's numbers (6 Terminate, 7 Disarm not offered)
+    assert [v for v, _ in reg.spec("COM_OBL_RC_ACT").values] == [0, 1, 2, 3, 4, 5]
+    assert [v for v, _ in reg.spec("NAV_RCL_ACT").values] == [1, 2, 3]  # not 5, 6
+
+
+@pytest.mark.parametrize("action, state, word", [
+    (1, FlightState.HOVER, "Hold"), (2, FlightState.RTL, "Return"),
+    (3, FlightState.LANDING, "Land"),
+])  # fmt: skip
+def test_nav_rcl_act_is_the_manual_control_loss_action(action, state, word):
+    """PX4's NAV_RCL_ACT (INT32): after COM_RC_LOSS_T without sticks, COM_FAIL_ACT_T in hold,
+    then 1 Hold, 2 Return (PX4's default), 3 Land."""
+    from tests.test_px4_manual import Rig, set_mode
+
+    rig = Rig()
+    assert rig.reg.set("NAV_RCL_ACT", action) is None
+    rig.run(0.1)
+    rig.command(set_mode(hb.Px4MainMode.POSCTL))
+    rig.run(0.5)
+    track = rig.run(6.0, send=False)
+    assert f"hold, then {word}" in rig.said[0][1]
+    assert track[-1][1] is state and rig.sm.failsafe == "manual control lost", track[-1]
+    assert rig.said[-1] == (M.MAV_SEVERITY_CRITICAL, f"Failsafe: manual control lost, {word}")
+    assert rig.reg.set("NAV_RCL_ACT", 5) == "NAV_RCL_ACT: 5 outside [1, 3]"  # no Terminate
 
 
 def test_autonomous_climb_and_descent_rates_are_px4s():
@@ -312,9 +351,76 @@ def test_autonomous_climb_and_descent_rates_are_px4s():
     assert sm.target().descent_rate_max == 0.7
 
 
-async def _mavsdk_params(port: int) -> tuple[dict, float]:
+def _int_bits(value: int) -> float:
+    """An int32 in a float field as PX4 puts it there (written independently of
+    hil.autopilot.params, as MAVProxy's mavproxy_param does it: big-endian pack, unpack)."""
+    return struct.unpack(">f", struct.pack(">i", value))[0]
+
+
+def _bits_int(raw: float) -> int:
+    return struct.unpack(">i", struct.pack(">f", raw))[0]
+
+
+def _param_exchange(fc, name: str, send) -> tuple[object, str | None]:
+    """Send with ``send()``; return the PARAM_VALUE of ``name`` that answers and the whole
+    STATUSTEXT (chunks joined) that came with it, if any, within 3 s."""
+    got: dict = {}
+    chunks: dict[int, list[str]] = {}
+
+    def done(m) -> bool:
+        if m.get_type() == "PARAM_VALUE" and m.param_id == name:
+            got["pv"] = m
+        elif m.get_type() == "STATUSTEXT":
+            parts = chunks.setdefault(m.id, []) if m.id else []
+            parts.append(m.text)
+            text = "".join(parts)
+            if (m.id == 0 or len(m.text) < 50) and name in text:
+                got["text"] = text
+        return "pv" in got and ("text" in got or time.monotonic() > until)
+
+    until = time.monotonic() + 1.0  # a refusal's text comes with its echo
+    send()
+    assert fc.pump(3.0, done), f"no PARAM_VALUE {name}"
+    return got["pv"], got.get("text")
+
+
+def test_int32_parameters_as_px4_sends_them_to_pymavlink(fc):
+    """pymavlink (no encoding of its own: the station does PX4's bytewise one, as MAVProxy and
+    MAVSDK do): an INT32 parameter comes as MAV_PARAM_TYPE_INT32 with its bytes in the float
+    field; PARAM_SET of an INT32 is taken as INT32 only, of a REAL32 as REAL32 only; a refusal
+    echoes the value in force and says why in a STATUSTEXT."""
+    mav = fc.m.mav
+    time.sleep(1.1)  # the refusal texts of earlier tests are rate-limited per second
+
+    def read(name):
+        return lambda: mav.param_request_read_send(1, 1, name.encode(), -1)
+
+    def write(name, raw, ptype):
+        return lambda: mav.param_set_send(1, 1, name.encode(), raw, ptype)
+
+    pv, _ = _param_exchange(fc, "COM_DL_LOSS_T", read("COM_DL_LOSS_T"))
+    assert pv.param_type == INT32 and _bits_int(pv.param_value) == 10
+    assert pv.param_value != 10.0  # the bytes, not the value cast to float (ArduPilot's way)
+    pv, why = _param_exchange(fc, "COM_DL_LOSS_T", write("COM_DL_LOSS_T", _int_bits(20), INT32))
+    assert (pv.param_type, _bits_int(pv.param_value), why) == (INT32, 20, None)
+    pv, why = _param_exchange(fc, "COM_DL_LOSS_T", write("COM_DL_LOSS_T", 30.0, REAL32))
+    assert (pv.param_type, _bits_int(pv.param_value)) == (INT32, 20)
+    assert why == "COM_DL_LOSS_T: type 9 (REAL32) refused, INT32 expected", why
+    pv, why = _param_exchange(fc, "COM_DL_LOSS_T", write("COM_DL_LOSS_T", _int_bits(2), INT32))
+    assert _bits_int(pv.param_value) == 20 and "COM_DL_LOSS_T: 2 outside [5, 300]" in why, why
+    time.sleep(1.1)
+    pv, why = _param_exchange(fc, "MIS_TAKEOFF_ALT", write("MIS_TAKEOFF_ALT", _int_bits(3), INT32))
+    assert (pv.param_type, pv.param_value) == (REAL32, 3.0)  # the fixture's take-off set 3 m
+    assert why == "MIS_TAKEOFF_ALT: type 6 (INT32) refused, REAL32 expected", why
+    pv, why = _param_exchange(fc, "COM_OBL_RC_ACT", write("COM_OBL_RC_ACT", _int_bits(6), INT32))
+    assert _bits_int(pv.param_value) == 0 and "COM_OBL_RC_ACT: 6 outside [0, 5]" in why, why
+    pv, why = _param_exchange(fc, "COM_DL_LOSS_T", write("COM_DL_LOSS_T", _int_bits(10), INT32))
+    assert (_bits_int(pv.param_value), why) == (10, None)
+
+
+async def _mavsdk_params(port: int) -> dict:
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-    from mavsdk.asyncio.plugins.param import ParamAsync
+    from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as sdk:
@@ -323,19 +429,38 @@ async def _mavsdk_params(port: int) -> tuple[dict, float]:
         assert system is not None, "no autopilot found"
         param = ParamAsync(system)
         everything = await param.get_all_params()
-        values = {p.name: p.value for p in everything.float_params}
-        values.update({p.name: p.value for p in everything.int_params})
+        out = {
+            "floats": {p.name: p.value for p in everything.float_params},
+            "ints": {p.name: p.value for p in everything.int_params},
+        }
         await param.set_param_float("NAV_ACC_RAD", 2.5)
-        return values, await param.get_param_float("NAV_ACC_RAD")
+        out["written"] = await param.get_param_float("NAV_ACC_RAD")
+        out["dl_loss"] = await param.get_param_int("COM_DL_LOSS_T")
+        await param.set_param_int("COM_OBL_RC_ACT", 4)
+        out["obl_written"] = await param.get_param_int("COM_OBL_RC_ACT")
+        try:  # an INT32 read as a float: MAVSDK checks the type PARAM_VALUE says
+            await param.get_param_float("COM_OBL_RC_ACT")
+            out["float_of_int"] = "no error"
+        except ParamError as exc:
+            out["float_of_int"] = exc.result.name
+        await param.set_param_int("COM_OBL_RC_ACT", 0)
+        await param.set_param_float("NAV_ACC_RAD", 1.5)
+        return out
 
 
 def test_mavsdk_param_plugin_reads_and_writes_them(fc):
-    """MAVSDK's Param plugin (a second implementation of the parameter protocol): the whole
-    list, and a write read back."""
-    values, written = asyncio.run(asyncio.wait_for(_mavsdk_params(fc.sdk_port), 60.0))
+    """MAVSDK's Param plugin (a second implementation of the parameter protocol, decoding an
+    autopilot that says PX4 bytewise): the whole list with each parameter in its type, a
+    REAL32 write read back, an INT32 read (get_param_int) and written (set_param_int: MAVSDK
+    checks the echo's type and value), and an INT32 refused as a float."""
+    got = asyncio.run(asyncio.wait_for(_mavsdk_params(fc.sdk_port), 60.0))
     reg = default_registry()
-    expected = {name: reg.get(name) for name in reg.names()}
-    expected["MIS_TAKEOFF_ALT"] = 3.0  # the fixture's take-off set it
-    for name, value in expected.items():
-        assert values.get(name) == pytest.approx(value), name
-    assert written == pytest.approx(2.5)
+    for name in reg.names():
+        value = 3.0 if name == "MIS_TAKEOFF_ALT" else reg.get(name)  # the fixture's take-off
+        kind = "ints" if reg.spec(name).kind == "INT32" else "floats"
+        assert name in got[kind], (name, kind)
+        assert got[kind][name] == pytest.approx(value), name
+    assert set(got["ints"]) == {"COM_DL_LOSS_T", "COM_OBL_RC_ACT", "NAV_RCL_ACT"}
+    assert got["written"] == pytest.approx(2.5)
+    assert (got["dl_loss"], got["obl_written"]) == (10, 4)
+    assert "WRONG_TYPE" in got["float_of_int"], got["float_of_int"]

@@ -25,10 +25,10 @@ flies exactly the stick's velocity (its position gain times the lead is above an
 
 Manual-control loss (PX4's commander): in POSCTL or ALTCTL, no MANUAL_CONTROL for COM_RC_LOSS_T
 (s) is a loss: STATUSTEXT CRITICAL "Manual control lost", the vehicle holds (AUTO.LOITER) for
-COM_FAIL_ACT_T (s), then takes PX4's default action NAV_RCL_ACT = 2, Return (AUTO.RTL). Sticks
-back during the hold: the mode is resumed. NAV_RCL_ACT itself is not a parameter here (the
-registry serves REAL32 only; the action is PX4's default); nor are COM_RCL_EXCEPT and
-COM_RC_IN_MODE (the ground station's joystick is the only manual source).
+COM_FAIL_ACT_T (s), then takes the action NAV_RCL_ACT says (PX4's INT32: 1 Hold, 2 Return
+(AUTO.RTL, PX4's default), 3 Land; PX4's 5 Terminate and 6 Disarm are not offered). Sticks back
+during the hold: the mode is resumed. COM_RCL_EXCEPT and COM_RC_IN_MODE are not parameters here
+(the ground station's joystick is the only manual source).
 """
 
 from __future__ import annotations
@@ -154,7 +154,7 @@ class ManualControl:
             self.lost_at, self._lost_mode = now, mode
             sm.hold(status)
             sm.failsafe = "manual control lost"
-            text = f"Manual control lost ({silence:.1f} s): hold, then Return"
+            text = f"Manual control lost ({silence:.1f} s): hold, then {self._action()[0]}"
             log.warning(text)
             self.say(mavlink2.MAV_SEVERITY_CRITICAL, text)
             return
@@ -214,13 +214,21 @@ class ManualControl:
             return
         if now - self.lost_at >= p.get("COM_FAIL_ACT_T"):
             self.lost_at, self._lost_mode = None, None
-            out = sm.return_to_launch(status)
-            text = "Failsafe: manual control lost, Return" if out.accepted else \
-                f"Failsafe: manual control lost, Return refused: {out.reason}"  # fmt: skip
+            action, start = self._action()
+            out = start(status)
+            text = f"Failsafe: manual control lost, {action}" if out.accepted else \
+                f"Failsafe: manual control lost, {action} refused: {out.reason}"  # fmt: skip
             log.warning(text)
             self.say(mavlink2.MAV_SEVERITY_CRITICAL, text)
             if out.accepted:
                 sm.failsafe = "manual control lost"
+
+
+    def _action(self) -> tuple[str, Callable[[Status], Outcome]]:
+        """NAV_RCL_ACT's name and the state machine's call that starts it."""
+        sm = self.sm
+        return {1: ("Hold", sm.hold), 2: ("Return", sm.return_to_launch),
+                3: ("Land", sm.land)}[sm.params.get("NAV_RCL_ACT")]  # fmt: skip
 
 
 def heartbeat_modes(mode: str, armed: bool) -> tuple[int, int]:
