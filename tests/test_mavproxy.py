@@ -1,8 +1,20 @@
 """MAVProxy (1.8, from the package index) as the ground station of the real ``hil-fc`` and
 ``hil-plant`` in real time, headless and driven through its command line as a user types:
-connect, ``param fetch`` (the full list), ``wp load`` (a mission upload), ``arm throttle``,
-``takeoff 4`` (PX4's minimum take-off altitude) and a landing with
-``long MAV_CMD_DO_SET_MODE 1 4 6`` (MAVProxy's ``mode land`` does not know PX4's modes).
+connect, ``param fetch`` (the full list, INT32 parameters decoded as PX4's), ``param set`` of a
+REAL32 and of an INT32 parameter (and a refused one), ``wp load`` (a mission upload), ``arm
+throttle``, ``mode takeoff`` (PX4's AUTO.TAKEOFF), ``takeoff 4`` (PX4's minimum take-off
+altitude) and landings with ``long MAV_CMD_DO_SET_MODE 1 4 6`` (PX4's AUTO.LAND).
+
+``mode takeoff`` (and ``mode land``) cannot reach a PX4 vehicle from MAVProxy 1.8.75:
+mavproxy_mode.cmd_mode looks the name up in pymavlink's ``px4_map`` (mavutil.mode_mapping for
+MAV_AUTOPILOT_PX4), whose values are (base_mode, main mode, sub mode) tuples, and hands the
+tuple to ``master.set_mode``; set_mode_px4 unpacks a tuple only for a mode given by name, so
+the tuple itself goes into COMMAND_LONG's float param1 and packing the message raises
+(``struct.error: required argument is not a float``): nothing is sent. The test types ``mode
+takeoff``, and if MAVProxy still cannot send it, types what it would have sent: ``long
+MAV_CMD_DO_SET_MODE 1 4 2`` (custom mode flag, PX4_CUSTOM_MAIN_MODE_AUTO 4,
+PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF 2, PX4's px4_custom_mode.h); once a MAVProxy sends it, the
+test takes that path instead.
 """
 
 from __future__ import annotations
@@ -91,9 +103,31 @@ def waypoint_file(path: Path) -> Path:
     return path
 
 
+def _mode_takeoff(mp: MavProxy) -> str:
+    """Type ``mode takeoff``; when MAVProxy cannot send it (see the module docstring), send the
+    DO_SET_MODE it stands for. Returns which path flew."""
+    mark = mp.send("mode takeoff")
+    got = mp.wait(r"DO_SET_MODE: (\w+)|(required argument is not a float|struct\.error)", 10,
+                  mark)  # fmt: skip
+    if got.group(1) is not None:
+        assert got.group(1) == "ACCEPTED", got.group(0)
+        return "mode takeoff"
+    mark = mp.send("long MAV_CMD_DO_SET_MODE 1 4 2")
+    mp.wait(r"DO_SET_MODE: ACCEPTED", 10, mark)
+    return "long MAV_CMD_DO_SET_MODE 1 4 2"
+
+
+def _land(mp: MavProxy) -> None:
+    """PX4's AUTO.LAND through DO_SET_MODE, then the auto-disarm."""
+    mark = mp.send("long MAV_CMD_DO_SET_MODE 1 4 6")
+    mp.wait(r"DO_SET_MODE: ACCEPTED", 10, mark)
+    mp.wait(r"Mode LAND", 10, mark)
+    mp.wait(r"DISARMED", 60, mark)
+
+
 @pytest.mark.skipif(not MAVPROXY.exists() and shutil.which("mavproxy.py") is None,
                     reason="MAVProxy not installed (pip install MAVProxy; in the dev extras)")
-def test_mavproxy_connects_fetches_uploads_takes_off_and_lands(tmp_path, paper_gains):
+def test_mavproxy_connects_fetches_sets_uploads_takes_off_and_lands(tmp_path, paper_gains):
     gport, sport = free_port(kind=socket.SOCK_DGRAM), free_port()
     env = {"SAUCER_GAINS": str(paper_gains[1])}
     fc_log = tmp_path / "fc.log"
@@ -111,25 +145,45 @@ def test_mavproxy_connects_fetches_uploads_takes_off_and_lands(tmp_path, paper_g
             assert n >= len(default_registry())
             mark = mp.send("param show MIS_TAKEOFF_ALT")
             assert float(mp.wait(r"MIS_TAKEOFF_ALT\s+([\d.]+)", 10, mark).group(1)) == 2.5
+            # an INT32 as MAVProxy decodes PX4's (its bytes in the float field): 10, an int
+            mark = mp.send("param show COM_DL_LOSS_T")
+            assert mp.wait(r"COM_DL_LOSS_T\s+(\S+)", 10, mark).group(1) == "10"
+            # param set: a REAL32 and an INT32 (MAVProxy sends the type PARAM_VALUE gave),
+            # then an INT32 out of PX4's range, refused with the reason and the value kept
+            mark = mp.send("param set MIS_TAKEOFF_ALT 3.0")
+            mark = mp.send("param set COM_DL_LOSS_T 20")
+            mark2 = mp.send("param set COM_OBL_RC_ACT 9")
+            mp.wait(r"COM_OBL_RC_ACT: 9 outside \[0, 5\]", 10, mark2)
+            time.sleep(1.5)  # MAVProxy's set retries come 1 s apart; the good ones need one
+            mark = mp.send("param show COM_*_T")
+            assert mp.wait(r"COM_DL_LOSS_T\s+(\S+)", 10, mark).group(1) == "20"
+            mark = mp.send("param show MIS_TAKEOFF_ALT")
+            assert float(mp.wait(r"MIS_TAKEOFF_ALT\s+([\d.]+)", 10, mark).group(1)) == 3.0
             # a mission upload
             mark = mp.send(f"wp load {waypoint_file(tmp_path / 'square.txt')}")
             mp.wait(r"Sent all 3 waypoints|Loaded 3 waypoints in", 30, mark)
             mp.wait(r"Got MISSION_ACK: \S+: ACCEPTED", 10, mark)
             mark = mp.send("wp list")
             mp.wait(r"Requesting 3 waypoints", 15, mark)
+            # PX4's AUTO.TAKEOFF by mode: MIS_TAKEOFF_ALT (3 m, as just set) above the vehicle
+            mark = mp.send("arm throttle")
+            mp.wait(r"COMPONENT_ARM_DISARM: ACCEPTED", 20, mark)
+            path = _mode_takeoff(mp)
+            mp.wait(r"Mode TAKEOFF", 10, mark)
+            mp.wait(r"take-off altitude reached", 30, mark)
+            _land(mp)
             # take-off as MAVProxy sends it (param7 = 4 m, MSL for PX4): PX4's minimum
             mark = mp.send("arm throttle")
             mp.wait(r"COMPONENT_ARM_DISARM: ACCEPTED", 20, mark)
             mark = mp.send("takeoff 4")
             mp.wait(r"NAV_TAKEOFF: ACCEPTED", 10, mark)
-            mp.wait(r"Using minimum takeoff altitude: 2\.50 m", 10, mark)
+            mp.wait(r"Using minimum takeoff altitude: 3\.00 m", 10, mark)
             mp.wait(r"take-off altitude reached", 30, mark)
-            # land: PX4's AUTO.LAND through DO_SET_MODE, then the auto-disarm
-            mark = mp.send("long MAV_CMD_DO_SET_MODE 1 4 6")
-            mp.wait(r"DO_SET_MODE: ACCEPTED", 10, mark)
-            mp.wait(r"Mode LAND", 10, mark)
-            mp.wait(r"DISARMED", 60, mark)
+            _land(mp)
         finally:
             mp.close()
+    print(f"AUTO.TAKEOFF flown through MAVProxy's {path!r}")
     log = fc_log.read_text()
-    assert "take-off to 2.50 m" in log
+    assert "param MIS_TAKEOFF_ALT: 2.5 -> 3" in log and "param COM_DL_LOSS_T: 10 -> 20" in log
+    assert "COM_OBL_RC_ACT -> 9" not in log
+    assert log.count("take-off to 3.00 m") == 2, log
