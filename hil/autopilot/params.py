@@ -9,7 +9,9 @@ ArduPilot instead casts the integer to a float). PARAM_SET is read the same way.
 A value is checked before it is taken: a PARAM_SET whose type is not the parameter's (an INT32
 set as REAL32 or the reverse; PX4 ignores those), out of range, not finite, not an integer or
 not one of an enumeration's values is refused, the value in force is echoed in PARAM_VALUE and
-a STATUSTEXT says why.
+a STATUSTEXT says why. (PX4 stores any value of the right type: its ranges are metadata for the
+ground station's editor. Refusing keeps the flight computer within the values it was built and
+tested for; the echo tells a station such as MAVSDK at once that the write did not take.)
 """
 
 from __future__ import annotations
