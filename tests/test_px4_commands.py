@@ -307,6 +307,27 @@ def test_parameters_have_px4s_names_types_and_ranges():
     assert [v for v, _ in reg.spec("NAV_RCL_ACT").values] == [1, 2, 3]  # not 5, 6
 
 
+# the flight computer's own parameters (controller/flight_computer.py; hil-fc serves them with
+# the law's), from mc_pos_control/multicopter_position_control_limits_params.yaml: float,
+# MPC_XY_VEL_MAX 0..20 m/s (PX4 default 12), MPC_TILTMAX_AIR 20..89 deg (PX4 default 45); the
+# defaults here are the design's (the law's speed limit and tilt limit), not PX4's
+PX4_FC_DEFINITIONS = {"MPC_XY_VEL_MAX": (REAL32, 0.0, 20.0),
+                      "MPC_TILTMAX_AIR": (REAL32, 20.0, 89.0)}  # fmt: skip
+
+
+def test_flight_computer_parameters_have_px4s_types_and_ranges(paper_gains):
+    from controller.design import make_law
+    from controller.flight_computer import fc_config, flight_computer_tunables
+
+    specs = {t.name: t for t in flight_computer_tunables(fc_config(make_law(paper_gains[0],
+                                                                            "h2hinf")))}
+    assert set(specs) == set(PX4_FC_DEFINITIONS)
+    for name, (ptype, lo, hi) in PX4_FC_DEFINITIONS.items():
+        spec = specs[name]
+        assert MAV_TYPES[spec.kind] == ptype, name
+        assert lo <= spec.minimum <= spec.default <= spec.maximum <= hi, (name, spec)
+
+
 @pytest.mark.parametrize("action, state, word", [
     (1, FlightState.HOVER, "Hold"), (2, FlightState.RTL, "Return"),
     (3, FlightState.LANDING, "Land"),
