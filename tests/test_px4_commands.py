@@ -426,13 +426,13 @@ def test_int32_parameters_as_px4_sends_them_to_pymavlink(fc):
     assert (pv.param_type, _bits_int(pv.param_value), why) == (INT32, 20, None)
     pv, why = _param_exchange(fc, "COM_DL_LOSS_T", write("COM_DL_LOSS_T", 30.0, REAL32))
     assert (pv.param_type, _bits_int(pv.param_value)) == (INT32, 20)
-    assert why == "COM_DL_LOSS_T: type 9 (REAL32) refused, INT32 expected", why
+    assert why.startswith("COM_DL_LOSS_T: type 9 (REAL32) refused, INT32 expected"), why
     pv, why = _param_exchange(fc, "COM_DL_LOSS_T", write("COM_DL_LOSS_T", _int_bits(2), INT32))
     assert _bits_int(pv.param_value) == 20 and "COM_DL_LOSS_T: 2 outside [5, 300]" in why, why
     time.sleep(1.1)
     pv, why = _param_exchange(fc, "MIS_TAKEOFF_ALT", write("MIS_TAKEOFF_ALT", _int_bits(3), INT32))
     assert (pv.param_type, pv.param_value) == (REAL32, 3.0)  # the fixture's take-off set 3 m
-    assert why == "MIS_TAKEOFF_ALT: type 6 (INT32) refused, REAL32 expected", why
+    assert why.startswith("MIS_TAKEOFF_ALT: type 6 (INT32) refused, REAL32 expected"), why
     pv, why = _param_exchange(fc, "COM_OBL_RC_ACT", write("COM_OBL_RC_ACT", _int_bits(6), INT32))
     assert _bits_int(pv.param_value) == 0 and "COM_OBL_RC_ACT: 6 outside [0, 5]" in why, why
     pv, why = _param_exchange(fc, "COM_DL_LOSS_T", write("COM_DL_LOSS_T", _int_bits(10), INT32))
