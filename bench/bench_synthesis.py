@@ -7,14 +7,20 @@ bisection and the LQR solve of the same plants), the time of each design against
 (the shipped robust 8-vertex design <= 1.5 s whole, the nominal mixed design <= 0.3 s, 4-state
 plants <= 0.05 s each), the gap of each bound to the exact optimum, the mixed bound's gap to the
 LQR cost on SGC97 and HE1 in both Lyapunov forms, and the saucer's guarantee beside the true
-worst case on the box.  `run(small)` returns the figures as a dictionary.
+worst case on the box.  The shipped design is also profiled (cProfile: assembly, Clarabel's
+solves with their iterations, the checks afterwards) and designed once more with Clarabel's
+iterative refinement on (the settings before issue 17's speed work), as a reference measured
+in the same run.  `run(small)` returns the figures as a dictionary.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import cProfile
 import os
 import platform
+import pstats
 import sys
 import time
 from pathlib import Path
@@ -298,6 +304,19 @@ def saucer_design(small: bool = False, vertex_box: bool = False) -> dict[str, fl
         "saucer_true_h2_worst_grid": box.worst_grid_h2,
         "saucer_full_loop_worst_max_real": box.worst_full_max_real,
     })
+    res.update(profile_design(params, w))
+    with refinement_on():
+        cpu0 = time.process_time()
+        t0 = time.perf_counter()
+        ref = design_attitude(params, w, robust=True)
+        res["reference_refinement_on_total_s"] = time.perf_counter() - t0
+        res["reference_refinement_on_cpu_s"] = time.process_time() - cpu0
+    res["reference_refinement_on_iterations"] = (ref.hinf_optimum.iterations,
+                                                 ref.result.iterations)
+    res["reference_refinement_on_solver_s"] = (ref.hinf_optimum.solver_time
+                                               + ref.result.solver_time)
+    res["reference_refinement_on_same_gain"] = bool(np.allclose(ref.K, robust.K, rtol=1e-6,
+                                                                atol=1e-6))
     if vertex_box:
         v = design_attitude(params, w, robust=True, lyapunov="vertex", check_box=False)
         res.update({
@@ -308,6 +327,59 @@ def saucer_design(small: bool = False, vertex_box: bool = False) -> dict[str, fl
             "saucer_vertex_status": v.result.status,
         })
     return res
+
+
+@contextlib.contextmanager
+def refinement_on():
+    """Clarabel's iterative refinement of the KKT solves switched back on (its default, and
+    the project's setting before issue 17's speed work): the reference of the same run."""
+    from controller import lmi
+
+    saved = dict(lmi.SOLVER_SETTINGS)
+    lmi.SOLVER_SETTINGS["iterative_refinement_enable"] = True
+    try:
+        yield
+    finally:
+        lmi.SOLVER_SETTINGS.clear()
+        lmi.SOLVER_SETTINGS.update(saved)
+
+
+#: (label, file suffix, function name) of the stages the profile of the shipped design reports;
+#: built-in methods have the file ``~``.
+PROFILE_STAGES = (
+    ("models (trim + linearization of the 8 vertices and the box)", "controller/design.py",
+     "design_model"),
+    ("LMI building (affine expressions)", "controller/lmi.py", "design_lmis"),
+    ("assembly into Clarabel's conic form", "controller/lmi.py", "assemble"),
+    ("Clarabel (setup + interior-point iterations)", "~",
+     "<method 'solve' of 'builtins.DefaultSolver' objects>"),
+    ("LMI re-evaluation at the returned points", "controller/lmi.py", "violations"),
+    ("checks of the gains (true norms, poles per vertex)", "controller/synthesis.py", "_finish"),
+    ("box check (grid + random points)", "controller/design.py", "box_check"),
+)
+
+
+def profile_design(params, w) -> dict[str, float]:
+    """The shipped robust design under cProfile: inclusive CPU time of each `PROFILE_STAGES`
+    entry (s, inflated by the profiler's overhead in the Python-heavy stages), Clarabel's
+    iterations and its CPU time per iteration (s, setup included)."""
+    from controller.design import design_attitude
+
+    prof = cProfile.Profile(time.process_time)  # CPU time: the machine is shared
+    cpu0 = time.process_time()
+    prof.enable()
+    d = design_attitude(params, w, robust=True)
+    prof.disable()
+    out: dict[str, float] = {"profile_cpu_s": time.process_time() - cpu0}
+    stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    for label, suffix, name in PROFILE_STAGES:
+        out[f"profile: {label}"] = sum(
+            v[3] for (f, _, fn), v in stats.items() if fn == name and f.endswith(suffix))
+    its = d.hinf_optimum.iterations + d.result.iterations
+    out["profile_iterations"] = its
+    out["profile_solver_s_per_iteration"] = out[
+        "profile: Clarabel (setup + interior-point iterations)"] / its
+    return out
 
 
 def _target(seconds: float, limit: float) -> str:
@@ -385,7 +457,19 @@ def main(argv: list[str] | None = None) -> int:
               f"{fig['saucer_mixed_robust_solve_s']:.3f} s ({fig['saucer_mixed_robust_status']}"
               f", {fig['saucer_mixed_robust_iterations']} iterations) + box check "
               f"{fig['saucer_robust_box_check_s']:.3f} s; CPU time of the process "
-              f"{fig['saucer_robust_cpu_s']:.3f} s (what it takes with a core to itself)")
+              f"{_target(fig['saucer_robust_cpu_s'], 1.5).strip()} (what it takes with a core "
+              f"to itself)")
+        print(f"    under cProfile, CPU times (whole {fig['profile_cpu_s']:.3f} s): "
+              + "; ".join(f"{k[9:]} {v:.3f} s" for k, v in fig.items()
+                          if k.startswith("profile: "))
+              + f"; Clarabel {fig['profile_iterations']} iterations in the two solves, "
+              f"{1e3 * fig['profile_solver_s_per_iteration']:.1f} ms each (setup included)")
+        print(f"  reference, same run, Clarabel's iterative refinement on (the settings before "
+              f"issue 17's speed work): whole {fig['reference_refinement_on_total_s']:.3f} s, "
+              f"CPU {fig['reference_refinement_on_cpu_s']:.3f} s, Clarabel "
+              f"{fig['reference_refinement_on_solver_s']:.3f} s in "
+              f"{'+'.join(str(i) for i in fig['reference_refinement_on_iterations'])} "
+              f"iterations; same gain: {fig['reference_refinement_on_same_gain']}")
         print(f"  conditioning: cond(X) {fig['saucer_cond_X_scaled']:.3g} scaled, "
               f"{fig['saucer_cond_X_unscaled']:.3g} in the design units")
         print(f"  guarantee: H-inf optimum of the box {fig['saucer_lmi_hinf_optimum_box']:.4f}, "

@@ -254,7 +254,9 @@ def design_attitude(params: SaucerParams, weights: DesignWeights | None = None,
     ric = hinf_optimal_level(g0["A"], g0["Bw_inf"], g0["B2"], g0["Cz_inf"], g0["Dzu_inf"])
     full = [full_loop_max_real(v, mixed.K, params) for v in verts]
     phys = [step_gust_response(v, mixed.K, params) for v in verts]
-    box = box_check(params, w, mixed.K, grid_per_axis, n_random, seed) if (
+    corners = dict(zip(product(w.inertia_range, w.mass_range, w.vane_range), verts,
+                       strict=True)) if robust else {}
+    box = box_check(params, w, mixed.K, grid_per_axis, n_random, seed, corners) if (
         check_box and robust) else None
     t_end = time.perf_counter()
     d = AttitudeDesign(mixed.K, mixed, hinf, ric, nominal, verts, w, gamma, full,
@@ -333,12 +335,15 @@ def step_gust_response(m: DesignModel, K: np.ndarray, params: SaucerParams,
 
 
 def box_check(params: SaucerParams, w: DesignWeights, K: np.ndarray, grid_per_axis: int = 3,
-              n_random: int = 8, seed: int = 1) -> BoxCheck:
+              n_random: int = 8, seed: int = 1,
+              models: dict[tuple[float, float, float], DesignModel] | None = None) -> BoxCheck:
     """The design on the box beyond the LMIs: at every point of a grid (`grid_per_axis` values
     of inertia, mass and vane effectiveness factors, the corners included) and at `n_random`
     seeded uniform interior points, the plant is re-trimmed and re-linearized, and the true
     H-infinity and H2 norms of the design model's channels, the largest real part of the full
-    loop and the step-gust response are computed with the gain K.
+    loop and the step-gust response are computed with the gain K.  `models` are design models
+    already built at some points (keyed by their inertia, mass and vane factors: the vertices),
+    used instead of trimming and linearizing there again.
 
     Raises
     ------
@@ -360,8 +365,10 @@ def box_check(params: SaucerParams, w: DesignWeights, K: np.ndarray, grid_per_ax
             for _ in range(int(n_random))]
     out = []
     for kind, (fi, fm, fv) in pts:
-        m = design_model(params.perturbed(inertia=fi, mass=fm, vane_effectiveness=fv),
-                         w.altitude_m)
+        m = (models or {}).get((fi, fm, fv))
+        if m is None:
+            m = design_model(params.perturbed(inertia=fi, mass=fm, vane_effectiveness=fv),
+                             w.altitude_m)
         g = generalized_plant(m, w)
         acl = g["A"] + g["B2"] @ K
         out.append({"kind": kind, "inertia": fi, "mass": fm, "vane": fv,
