@@ -2,8 +2,8 @@
 
 Run ``.venv/bin/python docs/update_reference.py`` after changing a command-line interface; the
 prose around each block is kept. ``--check`` writes nothing and exits 1 naming the commands
-whose block differs from their ``--help`` now (tests/test_station_cli.py runs the same check, byte
-for byte, so a stale page fails the suite).
+whose block differs from their ``--help`` now, with a diff of each (tests/test_station_cli.py
+runs the same check, byte for byte, so a stale page fails the suite).
 
 Each command in :data:`COMMANDS` needs a heading ``## COMMAND`` (or ``###``) followed by a fenced
 block; its ``--help`` is taken in this process from the console script's entry point, 80
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import difflib
 import io
 import os
 import re
@@ -95,6 +96,16 @@ def stale(page: str, help_fn: Callable[[str], str] = help_text) -> list[str]:
             if c not in found or page[found[c][0]:found[c][1]] != "```\n" + help_fn(c) + "\n```"]
 
 
+def stale_diff(page: str, command: str, help_fn: Callable[[str], str] = help_text) -> str:
+    """What would change in ``command``'s block: a unified diff, page -> ``--help`` now."""
+    found = sections(page)
+    old = page[found[command][0]:found[command][1]] if command in found else ""
+    new = "```\n" + help_fn(command) + "\n```"
+    return "\n".join(difflib.unified_diff(old.splitlines(), new.splitlines(),
+                                          f"{PAGE.name}: {command}", f"{command} --help",
+                                          n=1, lineterm=""))  # fmt: skip
+
+
 def subcommands() -> list[str]:
     """Every ``hil-gcs`` subcommand (and ``runs`` sub-subcommand) its parser has now."""
     from ground_station.cli import build_parser
@@ -120,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.check:
         bad = stale(text)
         print(f"stale: {', '.join(bad)}" if bad else f"{PAGE} is up to date")
+        for command in bad:
+            print(stale_diff(text, command))
         return 1 if bad else 0
     try:
         PAGE.write_text(render(text))

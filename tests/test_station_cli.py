@@ -172,6 +172,9 @@ def test_reference_check_fails_when_an_option_is_added(reference):
         return reference.cached_help(command) + (extra if command == "hil-gcs land" else "")
 
     assert reference.stale(page, with_new_option) == ["hil-gcs land"]
+    diff = reference.stale_diff(page, "hil-gcs land", with_new_option).splitlines()
+    assert [line for line in diff if line[:1] in "+-" and line[:3] not in ("+++", "---")] == [
+        "+  --new-option X  an option added without refreshing the page"]  # what --check shows
     refreshed = reference.render(page, with_new_option)
     assert refreshed != page and "--new-option X" in refreshed
     assert reference.stale(refreshed, with_new_option) == []
