@@ -11,8 +11,9 @@ file is rejected naming the key::
     [perturbation]  inertia, mass, vane_effectiveness (factors), or section__name = factor
     [[wind]]     tables for plant.wind.wind_from_config (step, steady, dryden, ...)
     [sensors]    noise = true | false, seed, and any SensorConfig field
-    [control]    mode = "fly" | "attitude", estimator = "truth" | "sensors" | "truth_noise",
-                 land_at (s, optional)
+    [control]    mode = "fly" | "attitude", estimator = "sensors" (the default: the flight
+                 computer's estimator on the sensor models; "estimator" is the same) | "truth" |
+                 "truth_noise" ("truth-noise"), land_at (s, optional)
     [truth_noise]  pos_m, vel_mps, att_deg, rate_dps: white errors on the truth fed to the
                  law (plant/truth_noise.py), seeded by sensors.seed; for estimator = "truth_noise"
 """
@@ -61,7 +62,7 @@ class Scenario:
     sensor_seed: int = 1
     sensor_config: dict[str, Any] = field(default_factory=dict)
     mode: str = "fly"
-    estimator: str = "truth"
+    estimator: str = "sensors"
     land_at: float | None = None
     truth_noise: dict[str, float] = field(default_factory=dict)
     source_file: str = ""
@@ -166,7 +167,8 @@ def parse_scenario(doc: dict[str, Any], source: str = "<dict>") -> Scenario:
     if mode not in ("fly", "attitude"):
         raise ScenarioError(f"scenario key 'control.mode' must be 'fly' or 'attitude', "
                             f"got {mode!r}")
-    est = ctl.get("estimator", "truth")
+    est = ctl.get("estimator", "sensors")
+    est = {"estimator": "sensors", "truth-noise": "truth_noise"}.get(est, est)
     if est not in ("truth", "sensors", "truth_noise"):
         raise ScenarioError(f"scenario key 'control.estimator' must be 'truth', 'sensors' or "
                             f"'truth_noise', got {est!r}")

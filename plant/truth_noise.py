@@ -28,30 +28,41 @@ from numba import njit
 NOISE_BLOCK = 1024  # rows of 12 normals drawn per refill (fixed: keeps draws call-invariant)
 N_COLS = 12  # position 3, velocity 3, attitude 3, rates 3
 
-__all__ = ["NOISE_BLOCK", "TruthNoise"]
+__all__ = ["NOISE_BLOCK", "TruthNoise", "apply_vehicle"]
+
+
+@njit(cache=True, error_model="numpy")
+def apply_vehicle(pos, vel, quat, rates, nz, s_pos, s_vel, h_att, s_rate, p, v, q, w):
+    """One vehicle's noisy truth: ``pos``, ``vel``, ``rates`` (3,), ``quat`` (4,) plus the
+    errors of the normals ``nz`` (12,) at the levels ``s_pos`` (m), ``s_vel`` (m/s), ``h_att``
+    (half the attitude error, rad) and ``s_rate`` (rad/s), into ``p``, ``v``, ``q``, ``w``.
+    The one implementation behind :meth:`TruthNoise.apply` and the closed loop (sim/loop.py).
+    """
+    for a in range(3):
+        p[a] = pos[a] + s_pos * nz[a]
+        v[a] = vel[a] + s_vel * nz[3 + a]
+        w[a] = rates[a] + s_rate * nz[9 + a]
+    hx = h_att * nz[6]
+    hy = h_att * nz[7]
+    hz = h_att * nz[8]
+    qw, qx, qy, qz = quat[0], quat[1], quat[2], quat[3]
+    # q * (1, h): a small rotation in body axes, then renormalised
+    a_ = qw - qx * hx - qy * hy - qz * hz
+    b_ = qw * hx + qx + qy * hz - qz * hy
+    c_ = qw * hy - qx * hz + qy + qz * hx
+    d_ = qw * hz + qx * hy - qy * hx + qz
+    norm = np.sqrt(a_ * a_ + b_ * b_ + c_ * c_ + d_ * d_)
+    q[0] = a_ / norm
+    q[1] = b_ / norm
+    q[2] = c_ / norm
+    q[3] = d_ / norm
 
 
 @njit(cache=True, error_model="numpy")
 def _apply(pos, vel, quat, rates, nz, s_pos, s_vel, h_att, s_rate, p, v, q, w):
     for i in range(pos.shape[0]):
-        for a in range(3):
-            p[i, a] = pos[i, a] + s_pos * nz[i, a]
-            v[i, a] = vel[i, a] + s_vel * nz[i, 3 + a]
-            w[i, a] = rates[i, a] + s_rate * nz[i, 9 + a]
-        hx = h_att * nz[i, 6]
-        hy = h_att * nz[i, 7]
-        hz = h_att * nz[i, 8]
-        qw, qx, qy, qz = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
-        # q * (1, h): a small rotation in body axes, then renormalised
-        a_ = qw - qx * hx - qy * hy - qz * hz
-        b_ = qw * hx + qx + qy * hz - qz * hy
-        c_ = qw * hy - qx * hz + qy + qz * hx
-        d_ = qw * hz + qx * hy - qy * hx + qz
-        norm = np.sqrt(a_ * a_ + b_ * b_ + c_ * c_ + d_ * d_)
-        q[i, 0] = a_ / norm
-        q[i, 1] = b_ / norm
-        q[i, 2] = c_ / norm
-        q[i, 3] = d_ / norm
+        apply_vehicle(pos[i], vel[i], quat[i], rates[i], nz[i], s_pos, s_vel, h_att, s_rate,
+                      p[i], v[i], q[i], w[i])
 
 
 class TruthNoise:
@@ -102,6 +113,20 @@ class TruthNoise:
         row = self._block[:, self._i, :]
         self._i += 1
         return row
+
+    @property
+    def levels(self) -> np.ndarray:
+        """(pos m, vel m/s, half attitude rad, rate rad/s): the arguments of
+        :func:`apply_vehicle`."""
+        return np.array([self.pos_m, self.vel_mps, self.half_att_rad, self.rate_rad])
+
+    def rows(self, m: int) -> np.ndarray:
+        """The normals of the next ``m`` samples, (N, m, 12): what ``m`` calls of
+        :meth:`apply` would use."""
+        out = np.empty((self.n, m, N_COLS))
+        for j in range(m):
+            out[:, j] = self._next()
+        return out
 
     def apply(self, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray, rates: np.ndarray,
               repeat: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -43,12 +43,11 @@ from typing import Any
 import numpy as np
 
 import plant
-from plant.vehicle import vel_ned_batch
-from plant.wind import BatchWind
 
 CAMPAIGN_DIR = Path(plant.__file__).resolve().parent / "campaigns"
-CONTROL_HZ = 250
-PHYSICS_HZ = 1000
+from sim.loop import CONTROL_HZ, ESTIMATE_SOURCES, PHYSICS_HZ  # noqa: E402
+
+_SCENARIO_ESTIMATOR = {"estimator": "sensors", "truth": "truth", "truth-noise": "truth_noise"}
 ENVELOPE_DECIMATION = 10  # control steps per envelope sample: 25 Hz
 
 DESIGNS = {
@@ -82,7 +81,8 @@ FIGURE_COLUMNS = ("peak_roll_dev_deg", "peak_pitch_dev_deg", "peak_yaw_dev_deg",
                   "ss_error_yaw_deg", "peak_vane_deflection", "saturated",
                   "longest_saturation_s", "max_position_error_m", "max_abs_attitude_deg",
                   "diverged")
-CSV_COLUMNS = ("design", *SAMPLE_COLUMNS, *FIGURE_COLUMNS, "severity", "passed", "failed")
+CSV_COLUMNS = ("design", "estimate", *SAMPLE_COLUMNS, *FIGURE_COLUMNS, "severity", "passed",
+               "failed")
 
 # criterion -> (figure it limits, meaning)
 CRITERIA = {
@@ -115,6 +115,7 @@ class Campaign:
     chunk: int = 250
     designs: tuple[str, ...] = ("h2hinf", "pid")
     mode: str = "fly"
+    estimate: str = "estimator"
     altitude: float = 3.0
     yaw_deg: float = 0.0
     worst: int = 5
@@ -154,7 +155,7 @@ def _str(key: str, v: Any, choices: tuple[str, ...] | None = None) -> str:
 
 
 _TOP = {"name", "description", "flights", "sampling", "seed", "duration", "chunk", "designs",
-        "mode", "altitude", "yaw_deg", "worst"}
+        "mode", "estimate", "altitude", "yaw_deg", "worst"}
 
 
 def parse_campaign(doc: dict[str, Any], source: str = "<dict>") -> Campaign:
@@ -226,6 +227,7 @@ def parse_campaign(doc: dict[str, Any], source: str = "<dict>") -> Campaign:
         chunk=_int("campaign.chunk", top.get("chunk", 250), 1, 100_000),
         designs=tuple(designs),
         mode=_str("campaign.mode", top.get("mode", "fly"), ("fly", "attitude")),
+        estimate=_str("campaign.estimate", top.get("estimate", "estimator"), ESTIMATE_SOURCES),
         altitude=_num("campaign.altitude", top.get("altitude", 3.0), 0.5, 300.0),
         yaw_deg=_num("campaign.yaw_deg", top.get("yaw_deg", 0.0), -360.0, 360.0),
         worst=_int("campaign.worst", top.get("worst", 5), 0, 1000),
@@ -301,11 +303,10 @@ def scenario_doc(c: Campaign, row: dict[str, Any]) -> dict[str, Any]:
         "perturbation": {"inertia": row["inertia"], "mass": row["mass"],
                          "vane_effectiveness": row["vane_effectiveness"]},
         "wind": wind,
-        "sensors": {"noise": False, "seed": row["noise_seed"]},
-        "control": {"mode": c.mode,
-                    "estimator": "truth_noise" if c.noise is not None else "truth"},
+        "sensors": {"noise": c.estimate == "estimator", "seed": row["noise_seed"]},
+        "control": {"mode": c.mode, "estimator": _SCENARIO_ESTIMATOR[c.estimate]},
     }
-    if c.noise is not None:
+    if c.estimate == "truth-noise" and c.noise is not None:
         doc["truth_noise"] = dict(c.noise)
     return doc
 
@@ -324,7 +325,8 @@ def flight_scenario(c: Campaign, row: dict[str, Any]):
         altitude=float(c.altitude), yaw_deg=float(c.yaw_deg),
         roll_deg=float(row["initial_roll_deg"]), pitch_deg=float(row["initial_pitch_deg"]),
         perturbation={k: float(v) for k, v in d["perturbation"].items()}, wind=d["wind"],
-        sensor_noise=False, sensor_seed=int(row["noise_seed"]), sensor_config={},
+        sensor_noise=d["sensors"]["noise"], sensor_seed=int(row["noise_seed"]),
+        sensor_config={},
         mode=c.mode, estimator=d["control"]["estimator"], land_at=None,
         truth_noise=dict(d.get("truth_noise", {})),
         source_file=f"<campaign {c.name} flight {row['flight']}>")
@@ -422,15 +424,11 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
         severity, pass/fail) and the 25 Hz attitude envelope.
     """
     from controller.design import make_law
-    from plant.frames import euler_to_quat, quat_to_euler
-    from plant.sim import BatchSimulator
-    from plant.truth_noise import TruthNoise
-    from sim.offline import FlightRecord, initial_state, summarize
+    from plant.frames import euler_to_quat
+    from plant.geodesy import Home
+    from sim.loop import BatchClosedLoop
+    from sim.offline import FlightRecord, initial_state, sensor_config_of, summarize
 
-    if threads is not None:
-        import numba
-
-        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     t0 = time.perf_counter()
     cpu0 = time.process_time()
     designs = list(docs)
@@ -444,92 +442,52 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
     for i, s in enumerate(scen):
         x0s[i, 6:10] = euler_to_quat(math.radians(s.roll_deg), math.radians(s.pitch_deg),
                                      math.radians(s.yaw_deg))
-    x0 = np.tile(x0s, (nd, 1))
     hold = x_ref[0:3].copy()
-    yaw = math.radians(scen[0].yaw_deg)
-    mode = "fly" if scen[0].mode == "fly" else "attitude"
-    plants = [s.plant_params(params) for s in scen]
-    bs = BatchSimulator(plants * nd, x0, dt=1.0 / PHYSICS_HZ)
-    wind = BatchWind([s.make_wind() for s in scen], bs.dt)
-    noise = (TruthNoise([s.sensor_seed for s in scen], **scen[0].truth_noise)
-             if scen[0].estimator == "truth_noise" else None)
     g = params["environment.gravity"]
     laws = [make_law(docs[d], DESIGNS[d][0], g) for d in designs]
-    for law in laws:
-        law.reset(ns)
-    u_safe = np.asarray(docs[designs[0]]["trim"]["u"], float)
-    sub = PHYSICS_HZ // CONTROL_HZ
-    n = int(round(c.duration * CONTROL_HZ))
-    # records, time-major so that each control step writes one contiguous row
-    att = np.empty((n, nv, 3))
-    att_sp = np.empty((n, nv, 3))  # the attitude setpoints, which the settling is scored on
-    pos = np.empty((n, nv, 3))
-    act = np.empty((n, nv, 4))
-    t_col = np.empty(n)
-    n_rows = np.full(nv, n)
-    alive = np.ones(nv, dtype=bool)
-    u = np.empty((nv, 4))
-    wind_block = np.empty((0, nv, 3))
-    wb_i = 0
-    for k in range(n):
-        x = bs.x
-        p_, v_, q_, w_ = x[:, 0:3], vel_ned_batch(x), x[:, 6:10], x[:, 10:13]
-        if noise is not None:
-            p_, v_, q_, w_ = noise.apply(p_, v_, q_, w_, repeat=nd)
-        for j, law in enumerate(laws):
-            sl = slice(j * ns, (j + 1) * ns)
-            u[sl], _, sp = law.update_batch(p_[sl], v_[sl], q_[sl], w_[sl], hold, yaw, mode)
-            att_sp[k, sl] = np.degrees(sp)
-        if not alive.all():
-            u[~alive] = u_safe
-        if wb_i >= wind_block.shape[0]:
-            wind_block = np.tile(wind.block(sub * CONTROL_HZ), (1, nd, 1))  # 1 s of winds
-            wb_i = 0
-        w4 = wind_block[wb_i:wb_i + sub]
-        wb_i += sub
-        if not np.isfinite(u).all():
-            raise FloatingPointError(f"non-finite command at control step {k}")
-        x = bs.step_winds(u, w4)
-        e = quat_to_euler(x[:, 6:10])
-        att[k] = np.degrees(e)
-        pos[k] = x[:, 0:3]
-        act[k] = u
-        t_col[k] = bs.t  # as plant.sim.Simulator.t
-        bad = ~np.isfinite(x).all(axis=1) | (np.abs(e[:, 0]) > 1.4) | (np.abs(e[:, 1]) > 1.4)
-        new = bad & alive
-        if new.any():
-            n_rows[new] = k + 1
-            alive &= ~new
-        if not alive.all():
-            x[~alive] = x0[~alive]  # park the diverged: their records are closed
-        if progress is not None and (k + 1) % CONTROL_HZ == 0:
-            progress(ns * nd / c.duration)
+    plants = [s.plant_params(params) for s in scen]
+    loop = BatchClosedLoop(
+        plants * nd, np.tile(x0s, (nd, 1)), [s.make_wind() for s in scen],
+        [law for law in laws for _ in range(ns)], hold, math.radians(scen[0].yaw_deg),
+        scen[0].mode, c.duration, estimate=c.estimate,
+        noise_seeds=[s.sensor_seed for s in scen], noise_levels=scen[0].truth_noise or None,
+        sensor_config=sensor_config_of(scen[0]),
+        sensor_seeds=[s.sensor_seed for s in scen], home=Home(*plants[0].home),
+        origin="home", columns=_RECORD_COLUMNS, threads=threads)
+    tick = None if progress is None else (lambda m: progress(nv * m / (c.duration * CONTROL_HZ)))
+    loop.run(progress=tick)
+    n = loop.n_steps
     n_env = n // ENVELOPE_DECIMATION
+    att = [_RECORD_COLUMNS.index(k) for k in ("roll_deg", "pitch_deg", "yaw_deg")]
     out_rows: dict[str, list[dict[str, Any]]] = {}
     envelope: dict[str, np.ndarray] = {}
+    diverged = loop.diverged
     for j, d in enumerate(designs):
         out_rows[d] = []
         env = np.full((ns, n_env, 3), np.nan, dtype=np.float32)
         for i, s in enumerate(scen):
             v = j * ns + i
-            m = int(n_rows[v])
-            data = np.full((m, 24), np.nan)
-            data[:, 0] = t_col[:m]
-            data[:, 1:4] = att[:m, v]
-            data[:, 4:7] = att_sp[:m, v]
-            data[:, 7:10] = pos[:m, v]
-            data[:, 16:20] = act[:m, v]
+            data = loop.full_record(v)
             rec = FlightRecord(data=data, controller=laws[j].name, scenario=s.name, summary={})
-            fig = summarize(rec, s, hold, diverged=not alive[v])
+            fig = summarize(rec, s, hold, diverged=bool(diverged[v]))
             sev, ok, failed = judge(fig, c.criteria)
-            out_rows[d].append({"design": d, **rows[i], **{f: fig[f] for f in FIGURE_COLUMNS},
-                                "severity": sev, "passed": ok, "failed": ";".join(failed)})
+            out_rows[d].append({"design": d, "estimate": c.estimate, **rows[i],
+                                **{f: fig[f] for f in FIGURE_COLUMNS}, "severity": sev,
+                                "passed": ok, "failed": ";".join(failed)})
+            m = data.shape[0]
             me = min(n_env, m // ENVELOPE_DECIMATION)
-            env[i, :me] = att[ENVELOPE_DECIMATION - 1:me * ENVELOPE_DECIMATION:
-                              ENVELOPE_DECIMATION, v]
+            env[i, :me] = loop.record(v)[ENVELOPE_DECIMATION - 1:me * ENVELOPE_DECIMATION:
+                                         ENVELOPE_DECIMATION][:, att]
         envelope[d] = env
-    return ChunkResult(out_rows, envelope, time.perf_counter() - t0, nv * n * sub,
+    return ChunkResult(out_rows, envelope, time.perf_counter() - t0, nv * n * (PHYSICS_HZ //
+                                                                              CONTROL_HZ),
                        time.process_time() - cpu0)
+
+
+# the columns of sim.loop.COLUMNS a campaign records: what the figures and the envelope read
+_RECORD_COLUMNS = ("t", "roll_deg", "pitch_deg", "yaw_deg", "roll_sp_deg", "pitch_sp_deg",
+                   "yaw_sp_deg", "pn", "pe", "pd", "throttle", "roll_vane", "pitch_vane",
+                   "yaw_vane")
 
 
 # ----------------------------------------------------------------------------------- campaign
@@ -787,7 +745,8 @@ def write_outputs(res: CampaignResult, out: Path, gains_files: dict[str, Path],
         "campaign": {"name": c.name, "description": c.description, "file": c.source_file,
                      "flights_per_design": c.flights, "designs": list(c.designs),
                      "sampling": c.sampling, "seed": c.seed, "duration_s": c.duration,
-                     "chunk": c.chunk, "mode": c.mode, "altitude_m": c.altitude,
+                     "chunk": c.chunk, "mode": c.mode, "estimate": c.estimate,
+                     "altitude_m": c.altitude,
                      "box": {k: list(v) for k, v in c.box.items()}, "noise": c.noise,
                      "criteria": c.criteria},
         "designs": designs,

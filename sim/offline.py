@@ -1,12 +1,18 @@
-"""The offline closed loop: the nonlinear plant at 1 kHz with the flight control law at 250 Hz,
-no network. Used by ``hil-sim`` and by tests; speaks no MAVLink.
+"""The offline flight: one scenario flown on the closed loop (sim/loop.py), no network. Used by
+``hil-sim`` and by tests; speaks no MAVLink.
 
+The flight computer (controller/flight_computer.py) flies the estimator on the sensor models
+by default (the scenario's ``control.estimator``, or ``fly(..., estimate=...)``: ``truth``,
+``truth-noise``), with the readings and commands at the simulator link's resolution, as
+``hil-fc`` gets them from ``hil-plant``.
+
+A hover start holds its point (or its attitude): a constant target, flown in compiled blocks;
+its estimator starts at home on the ground under it (sim.loop.BatchClosedLoop's ``origin``).
 A flight from the ground is flown as ``hil-fc`` flies it: the flight state machine
-(controller/modes.py, with hil-fc's default parameters) is armed, commanded to take
-off (1 s after the start) and to land (at the scenario's ``land_at``), and the law runs behind
-the same adapter (``controller.law.TupleLawAdapter``: take-off spool-up, the land detector's
-touchdown), on the target the state machine gives, reset when the take-off starts. A hover
-start holds its point (or its attitude) with the law alone.
+(controller/modes.py, with hil-fc's default parameters) runs between the control steps on the
+flight computer's estimate; it is armed, commanded to take off 1 s after the start and to land
+at the scenario's ``land_at`` (the events of sim/events.py), the flight computer reset when the
+take-off starts, and the state machine's automatic transitions made after each answer.
 """
 
 from __future__ import annotations
@@ -17,22 +23,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.law import Command, Estimate, FlightControlLaw, Target, TupleLawAdapter
+from controller.law import FlightControlLaw
 from controller.metrics import attitude_summary, position_summary
-from plant.frames import euler_to_quat, quat_to_euler
+from plant.frames import euler_to_quat
 from plant.params import SaucerParams
 from plant.scenario import Scenario
-from plant.sim import Simulator
 from plant.trim import resting_state, trim
+from sim.events import TAKEOFF_AT_S, Schedule
+from sim.loop import COLUMNS, CONTROL_HZ, PHYSICS_HZ, UNITS, ClosedLoop
 
-CONTROL_HZ = 250
-PHYSICS_HZ = 1000
+__all__ = ["COLUMNS", "CONTROL_HZ", "PHYSICS_HZ", "UNITS", "TAKEOFF_AT_S", "FlightRecord",
+           "fly", "initial_state", "make_loop", "scenario_source", "sensor_config_of",
+           "summarize"]
 
-COLUMNS = ("t", "roll_deg", "pitch_deg", "yaw_deg", "roll_sp_deg", "pitch_sp_deg", "yaw_sp_deg",
-           "pn", "pe", "pd", "vn", "ve", "vd", "p", "q", "r", "throttle", "roll_vane",
-           "pitch_vane", "yaw_vane", "wind_n", "wind_e", "wind_d", "rotor_rpm")
-UNITS = ("s", "deg", "deg", "deg", "deg", "deg", "deg", "m", "m", "m", "m/s", "m/s", "m/s",
-         "rad/s", "rad/s", "rad/s", "1", "1", "1", "1", "m/s", "m/s", "m/s", "rpm")
+_SOURCE_OF_SCENARIO = {"sensors": "estimator", "truth": "truth", "truth_noise": "truth-noise"}
+
+
+def scenario_source(scenario: Scenario, estimate: str | None = None) -> str:
+    """What a scenario's flight computer flies on (sim.loop.ESTIMATE_SOURCES): ``estimate``
+    if given, else the scenario's ``control.estimator``."""
+    if estimate is not None:
+        return {"sensors": "estimator", "truth_noise": "truth-noise"}.get(estimate, estimate)
+    return _SOURCE_OF_SCENARIO[scenario.estimator]
 
 
 @dataclass
@@ -66,15 +78,19 @@ def initial_state(scenario: Scenario, design: SaucerParams) -> np.ndarray:
 
 
 def fly(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
-        progress: Callable[[float], None] | None = None) -> FlightRecord:
+        progress: Callable[[float], None] | None = None, estimate: str | None = None,
+        wire: bool = True) -> FlightRecord:
     """Fly ``scenario`` with ``law`` on the nonlinear plant (perturbed as the scenario says).
 
     Parameters
     ----------
-    scenario : what happens (initial state, wind, perturbation, duration)
+    scenario : what happens (initial state, wind, perturbation, sensors, events, duration)
     design : the design model's parameters (the plant is these, perturbed)
     law : the flight control law
-    progress : called with the simulated time every simulated second
+    progress : called with the simulated time (s) every simulated second
+    estimate : what the flight computer flies on (sim.loop.ESTIMATE_SOURCES); by default
+        the scenario's ``control.estimator``
+    wire : the simulator link's resolution on the readings and commands (plant/link_resolution.py)
 
     Returns
     -------
@@ -82,61 +98,64 @@ def fly(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
         The time series at 250 Hz and the summary of :func:`controller.metrics.attitude_summary`
         (settling against the setpoint and against the final value) and
         :func:`controller.metrics.position_summary`, both up to the land command, plus
-        ``diverged``.
+        ``diverged`` and ``estimate`` (what the flight computer flew on).
     """
+    loop, hold = make_loop(scenario, design, law, estimate, wire)
+    if scenario.initial_state == "ground":
+        flight = _GroundFlight(loop, scenario)
+        flight.run(progress)
+        if flight.hold is not None:  # the take-off point, from the flight computer's frame
+            hold = loop.to_home_frame(0, flight.hold)
+    else:
+        loop.run(progress=None if progress is None else _Clock(progress))
+    rec = FlightRecord(data=loop.record(0), controller=law.name, scenario=scenario.name,
+                       summary={})
+    rec.summary = summarize(rec, scenario, hold, bool(loop.diverged[0]))
+    rec.summary["estimate"] = loop.estimate
+    return rec
+
+
+def make_loop(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
+              estimate: str | None = None, wire: bool = True) -> tuple[ClosedLoop, np.ndarray]:
+    """The closed loop of a scenario, and its hold point (m NED)."""
+    from plant.geodesy import Home
+
     plant_params = scenario.plant_params(design)
     x0 = initial_state(scenario, design)
-    sim = Simulator(plant_params, x0, wind=scenario.make_wind(), dt=1.0 / PHYSICS_HZ)
-    sub = PHYSICS_HZ // CONTROL_HZ
-    n = int(round(scenario.duration * CONTROL_HZ))
     hold = x0[0:3].copy()
-    if scenario.initial_state == "ground":
+    ground = scenario.initial_state == "ground"
+    if ground:
         hold[2] = -scenario.altitude
-    yaw = math.radians(scenario.yaw_deg)
-    estimator, sensors = None, None
-    if scenario.estimator == "sensors":
-        estimator, sensors = _make_estimation(scenario, plant_params)
-    noise = None
-    if scenario.estimator == "truth_noise":
-        from plant.truth_noise import TruthNoise
+    sensors = sensor_config_of(scenario)
+    loop = ClosedLoop(
+        plant_params, x0, scenario.make_wind(), law, hold, math.radians(scenario.yaw_deg),
+        "off" if ground else scenario.mode, scenario.duration,
+        estimate=scenario_source(scenario, estimate), noise_seed=scenario.sensor_seed,
+        noise_levels=scenario.truth_noise or None, sensor_config=sensors,
+        sensor_seed=scenario.sensor_seed, home=Home(*plant_params.home), wire=wire,
+        in_air=not ground, origin="first-fix" if ground else "home")
+    return loop, hold
 
-        noise = TruthNoise([scenario.sensor_seed], **scenario.truth_noise)
-    data = np.full((n, len(COLUMNS)), np.nan)
-    law.reset(1)
-    diverged = False
-    flight = _GroundFlight(law, scenario, yaw) if scenario.initial_state == "ground" else None
-    for k in range(n):
-        t = k / CONTROL_HZ
-        truth = Estimate.from_state(t, sim.x)
-        est = truth if estimator is None else _estimate(estimator, sensors, sim, t)
-        if noise is not None:
-            p_, v_, q_, w_ = noise.apply(truth.pos_ned[None], truth.vel_ned[None],
-                                         truth.quat[None], truth.rates[None])
-            est = Estimate(t, p_[0], v_[0], q_[0], w_[0])
-        if estimator is not None:  # as hil-fc tells its estimator (the state machine's state)
-            estimator.in_air = flight.sm.state.in_air if flight is not None else True
-        if flight is not None:
-            cmd = flight.step(t, est)
-        else:
-            cmd = law.update(est, Target(pos_ned=hold, yaw=yaw,
-                                         mode="fly" if scenario.mode == "fly" else "attitude"))
-        u = cmd.as_array()
-        sim.step(u, sub)
-        e = quat_to_euler(sim.x[6:10])
-        data[k] = (sim.t, *np.degrees(e), *np.degrees(cmd.attitude_setpoint), *sim.x[0:3],
-                   *truth.vel_ned, *sim.x[10:13], *u, *sim.wind_ned,
-                   sim.x[13] * 60 / (2 * math.pi))
-        if not np.all(np.isfinite(sim.x)) or abs(e[0]) > 1.4 or abs(e[1]) > 1.4:
-            diverged = True
-            data = data[:k + 1]
-            break
-        if progress is not None and k % CONTROL_HZ == 0:
-            progress(t)
-    rec = FlightRecord(data=data, controller=law.name, scenario=scenario.name, summary={})
-    if flight is not None and flight.hold is not None:
-        hold = flight.hold
-    rec.summary = summarize(rec, scenario, hold, diverged)
-    return rec
+
+def sensor_config_of(scenario: Scenario):
+    """The :class:`plant.sensors.SensorConfig` of a scenario (``[sensors]``; every noise zero
+    unless ``noise = true``)."""
+    from plant.sensors import SensorConfig
+
+    return (SensorConfig.from_dict(scenario.sensor_config) if scenario.sensor_noise
+            else SensorConfig.noiseless(**scenario.sensor_config))
+
+
+class _Clock:
+    """progress(t) every simulated second, from the loop's steps-done callback."""
+
+    def __init__(self, progress: Callable[[float], None]) -> None:
+        self.progress = progress
+        self.k = 0
+
+    def __call__(self, m: int) -> None:
+        self.k += m
+        self.progress(self.k / CONTROL_HZ)
 
 
 def summarize(rec: FlightRecord, scenario: Scenario, hold: np.ndarray, diverged: bool) -> dict:
@@ -160,70 +179,58 @@ def summarize(rec: FlightRecord, scenario: Scenario, hold: np.ndarray, diverged:
     return s
 
 
-TAKEOFF_AT_S = 1.0  # s after the start: the take-off command of a flight from the ground
-
-
 class _GroundFlight:
-    """A flight from the ground as hil-fc flies it: the state machine and the law's adapter."""
+    """A flight from the ground as hil-fc flies it: the flight state machine between the
+    closed loop's control steps, on the flight computer's estimate."""
 
-    def __init__(self, law: FlightControlLaw, scenario: Scenario, yaw: float) -> None:
-        from controller.modes import FlightState, FlightStateMachine
+    def __init__(self, loop: ClosedLoop, scenario: Scenario) -> None:
+        from controller.modes import FlightStateMachine
         from controller.params import default_registry
 
-        self.adapter = TupleLawAdapter(law)
-        self.sm = FlightStateMachine(default_registry(), on_transition=self._on_transition)
-        self._taking_off = FlightState.TAKING_OFF
+        self.loop = loop
         self.scenario = scenario
-        self.yaw = yaw
-        self._commanded: set[str] = set()
+        self.schedule = Schedule.from_scenario(scenario)
+        self.sm = FlightStateMachine(default_registry(), on_transition=self._on_transition)
         self.hold: np.ndarray | None = None
 
     def _on_transition(self, tr) -> None:
-        if tr.new is self._taking_off and tr.old is not self._taking_off:
-            self.adapter.reset()  # as hil-fc does at each take-off
+        from controller.modes import FlightState
 
-    def step(self, t: float, est: Estimate) -> Command:
+        if tr.new is FlightState.TAKING_OFF and tr.old is not FlightState.TAKING_OFF:
+            self.loop.fc.reset(0)  # as hil-fc does at each take-off
+
+    def _status(self, t: float):
+        from controller.flight_computer import OUT_EST, OUT_HAVE_EST
         from controller.modes import Status
+        from plant.frames import quat_to_euler
 
-        sm, sc, done = self.sm, self.scenario, self._commanded
-        status = Status(t, est.pos_ned, est.vel_ned, quat_to_euler(est.quat)[2], True, None)
-        if "arm" not in done:
-            done.add("arm")
-            sm.arm(status)
-        if "takeoff" not in done and t >= TAKEOFF_AT_S:
-            done.add("takeoff")
-            sm.takeoff(status, altitude_m=sc.altitude)
-            self.hold = sm.point  # MIS_TAKEOFF point: the altitude above home (the c.g. at rest)
-        if "land" not in done and sc.land_at is not None and t >= sc.land_at:
-            done.add("land")
-            sm.land(status)
-        target = sm.target()
-        cmd = Command(0.0, 0.0, 0.0, 0.0)
-        if target is not None:
-            self.adapter.update(t, est, target)
-            cmd = self.adapter.law.last_command()
-        sm.update(status)  # after the answer, as hil-fc makes its automatic transitions
-        return cmd
+        out = self.loop.fc.out[0]
+        if out[OUT_HAVE_EST] == 0.0:  # no estimate yet: the truth's start (at rest)
+            x = self.loop.x[0]
+            return Status(t, x[0:3].copy(), np.zeros(3), math.radians(self.scenario.yaw_deg),
+                          True, None)
+        e = out[OUT_EST:OUT_EST + 14]
+        return Status(t, e[1:4].copy(), e[4:7].copy(), float(quat_to_euler(e[7:11])[2]),
+                      True, None)
 
-
-def _make_estimation(scenario: Scenario, params: SaucerParams):
-    from controller.estimator import Estimator
-    from plant.geodesy import Home
-    from plant.sensors import SensorConfig, SensorSuite
-
-    home = Home(*params.home)
-    cfg = (SensorConfig.from_dict(scenario.sensor_config) if scenario.sensor_noise
-           else SensorConfig.noiseless(**scenario.sensor_config))
-    return Estimator(home), SensorSuite(cfg, home, seed=scenario.sensor_seed)
-
-
-def _estimate(estimator, sensors, sim: Simulator, t: float) -> Estimate:
-    from plant.frames import dcm
-
-    x = sim.x
-    vel_ned = dcm(x[6:10]) @ x[3:6]
-    fix = sensors.gps(t, x[0:3], vel_ned)
-    if fix is not None:
-        estimator.update_gps(fix)
-    imu = sensors.imu(t, x[6:10], x[10:13], sim.specific_force(), x[0:3], vel_ned)
-    return estimator.update_imu(imu)
+    def run(self, progress: Callable[[float], None] | None) -> None:
+        loop, sm, sc = self.loop, self.sm, self.scenario
+        for k in range(loop.n_steps):
+            t = k / CONTROL_HZ
+            status = self._status(t)
+            for ev in self.schedule.due(t, t + 1.0 / CONTROL_HZ):
+                if ev.kind == "arm":
+                    sm.arm(status)
+                elif ev.kind == "takeoff":
+                    sm.takeoff(status, altitude_m=sc.altitude)
+                    self.hold = sm.point  # MIS_TAKEOFF point: the altitude above home
+                elif ev.kind == "land":
+                    sm.land(status)
+            loop.set_target(0, sm.target())
+            loop.in_air[0] = 1.0 if sm.state.in_air else 0.0
+            loop.run(until_step=k + 1)
+            if loop.status[0] != 0:
+                break
+            sm.update(self._status(t))  # after the answer, as hil-fc makes its transitions
+            if progress is not None and k % CONTROL_HZ == 0:
+                progress(t)

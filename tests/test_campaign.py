@@ -96,7 +96,9 @@ def test_flight_scenario_equals_its_file_read_back():
 def test_batched_wind_equals_each_flights_wind_object_bit_for_bit():
     c = small_campaign(flights=3, box={**small_campaign().box, "dryden_w20_mps": (0.5, 8.0)})
     scen = [cp.flight_scenario(c, r) for r in cp.sample_flights(c)]
-    bw = cp.BatchWind([s.make_wind() for s in scen], 1e-3)
+    from plant.wind import BatchWind
+
+    bw = BatchWind([s.make_wind() for s in scen], 1e-3)
     m = 4500  # past a refill of the Dryden noise block (4096 steps)
     got = np.concatenate([bw.block(1000), bw.block(m - 1000)])
     for i, s in enumerate(scen):
@@ -108,11 +110,12 @@ def test_batched_wind_equals_each_flights_wind_object_bit_for_bit():
 def test_batched_truth_velocity_and_noise_equal_the_single_path():
     from controller.law import Estimate
     from plant.truth_noise import TruthNoise
+    from plant.vehicle import vel_ned_batch
 
     rng = np.random.default_rng(5)
     x = rng.normal(size=(50, 17))
     x[:, 6:10] /= np.linalg.norm(x[:, 6:10], axis=1)[:, None]
-    v = cp.vel_ned_batch(x)
+    v = vel_ned_batch(x)
     for i in range(len(x)):
         assert np.array_equal(v[i], Estimate.from_state(0.0, x[i]).vel_ned)
     levels = {"pos_m": 0.1, "vel_mps": 0.2, "att_deg": 0.3, "rate_dps": 0.4}
