@@ -1414,50 +1414,8 @@ class Estimator:
         return _healthy(self._st, self._cfg)
 
 
-class FlightControllerEstimator:
-    """The :class:`Estimator` behind the duck-typed interface of ``hil-fc``
-    (hil/fc_process.py): ``update_imu(ImuReading)``, ``update_gps(GpsReading, pos_ned)``,
-    ``estimate() -> Estimate | None``, ``healthy() -> bool``, ``reset()``.
-
-    The estimator's home is the first 3D fix (the flight controller's origin too), so nothing
-    is estimated, and arming is refused, before the first fix. Building one compiles the
-    kernels (or loads them from numba's cache, `warm_up`), so that the first fix does not.
-    """
-
-    def __init__(self, config: EstimatorConfig | None = None) -> None:
-        self._config = config
-        self._est: Estimator | None = None
-        self._last: Estimate | None = None
-        warm_up()
-
-    def update_imu(self, reading: ImuReading) -> None:
-        if self._est is not None:
-            self._last = self._est.update_imu(reading)
-
-    def update_gps(self, reading: GpsReading, pos_ned=None) -> None:
-        if self._est is None:
-            if reading.fix_type < 3:
-                return
-            self._est = Estimator(Home(reading.lat_deg, reading.lon_deg, reading.alt_m),
-                                  self._config)
-        self._est.update_gps(reading)
-
-    def estimate(self) -> Estimate | None:
-        return self._last if self._est is not None else None
-
-    def healthy(self) -> bool:
-        return self._est is not None and self._last is not None and bool(self._est.healthy)
-
-    def reset(self) -> None:
-        self._est = None
-        self._last = None
-
-    def set_in_air(self, in_air: bool) -> None:
-        """Tell the estimator whether the vehicle is in the air (`Estimator.in_air`)."""
-        if self._est is not None:
-            self._est.in_air = in_air
-
-
-def make_estimator() -> FlightControllerEstimator:
-    """Factory for ``hil-fc --estimator controller.estimator:make_estimator`` (the default)."""
-    return FlightControllerEstimator()
+def make_estimator() -> EstimatorConfig:
+    """Factory for ``hil-fc --estimator controller.estimator:make_estimator`` (the default): the
+    default tuning of the flight computer's estimator (controller/flight_computer.py)."""
+    warm_up()
+    return EstimatorConfig()

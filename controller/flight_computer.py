@@ -338,19 +338,20 @@ def fc_batch_step(t, imu, gps, has_gps, truth, target, mode, est_st, est_hist, e
                         out[i])
 
 
-def fc_config(law: FlightControlLaw, source: str = "estimator",
+def fc_config(law: FlightControlLaw | None, source: str = "estimator",
               xy_vel_max: float = XY_VEL_MAX_M_S, trigger_time: float = LNDMC_TRIG_TIME,
               truth_max_age: float = TRUTH_MAX_AGE_S) -> np.ndarray:
     """The flight computer's configuration vector (:data:`N_FC_CONFIG`) of a law, an estimate
     source (``"estimator"`` or ``"truth"``), MPC_XY_VEL_MAX (m/s), LNDMC_TRIG_TIME (s) and the
     oldest truth still healthy (s)."""
-    if source not in SOURCES:
+    if source not in SOURCES:  # (law None: the estimate only, no law configured)
         raise ValueError(f"estimate source {source!r}: expected one of {', '.join(SOURCES)}")
     if not (xy_vel_max >= 0.0 and trigger_time > 0.0 and truth_max_age > 0.0):
         raise ValueError(f"MPC_XY_VEL_MAX {xy_vel_max} m/s must be >= 0, the trigger time "
                          f"{trigger_time} s and truth age {truth_max_age} s positive")
     cfg = np.zeros(N_FC_CONFIG)
-    cfg[:N_LAW_CONFIG] = law._cfg
+    if law is not None:
+        cfg[:N_LAW_CONFIG] = law._cfg
     cfg[FCC_TRIG_TIME] = trigger_time
     cfg[FCC_TRUTH_MAX_AGE] = truth_max_age
     cfg[FCC_SOURCE] = SOURCES.index(source)
@@ -398,8 +399,10 @@ class FlightComputer:
 
     Parameters
     ----------
-    law : FlightControlLaw
+    law : FlightControlLaw or None
         The control law (controller/design.py ``make_law``): its configuration is copied.
+        None: the estimate only (a caller flying a law of its own on it); :meth:`step` then
+        takes no target.
     source : ``"estimator"`` (default) or ``"truth"``
         What the law flies on: the estimator (started at the first 3-D fix,
         :meth:`update_gps`) or ground truth (:meth:`update_truth`).
@@ -415,10 +418,10 @@ class FlightComputer:
     (``out``, the estimate) are overwritten by the next step: copy what must outlive it.
     """
 
-    def __init__(self, law: FlightControlLaw, source: str = "estimator",
+    def __init__(self, law: FlightControlLaw | None, source: str = "estimator",
                  estimator_config: EstimatorConfig | None = None,
                  xy_vel_max: float = XY_VEL_MAX_M_S) -> None:
-        if not isinstance(law, FlightControlLaw):
+        if law is not None and not isinstance(law, FlightControlLaw):
             raise TypeError(f"a flight computer flies a controller.law.FlightControlLaw, got "
                             f"{type(law).__name__}")
         self.law = law
@@ -445,11 +448,7 @@ class FlightComputer:
 
     @property
     def name(self) -> str:
-        return self.law.name
-
-    @property
-    def hover_throttle(self) -> float:
-        return self.law.hover_throttle
+        return self.law.name if self.law is not None else "estimate only"
 
     # ------------------------------------------------------------------ resets
     def reset(self) -> None:
@@ -523,6 +522,8 @@ class FlightComputer:
     def _load_target(self, target: Target | Any | None) -> int:
         if target is None:
             return MODE_OFF
+        if self.law is None:
+            raise ValueError("this flight computer has no law (estimate only): no target")
         if target is not self._target_of:  # a state machine returns the same one while it holds
             v = self._target
             v[TARGET_POS:TARGET_POS + 3] = target.pos_ned
@@ -647,8 +648,9 @@ class FlightComputer:
 
     # ------------------------------------------------------------------ parameters
     def tunables(self) -> Iterable[Tunable]:
-        """The law's parameters (PX4's names): MPC_TILTMAX_AIR, MPC_XY_VEL_MAX."""
-        return flight_computer_tunables(self._cfg)
+        """The law's parameters (PX4's names): MPC_TILTMAX_AIR, MPC_XY_VEL_MAX (none without
+        a law)."""
+        return flight_computer_tunables(self._cfg) if self.law is not None else []
 
     def set_param(self, name: str, value: float) -> None:
         """Apply a parameter of :meth:`tunables` (checked by the registry first)."""

@@ -2,8 +2,11 @@
 altitude and horizontal position/velocity loops, a mixer to the saucer's four channels with
 saturation and anti-windup, and a PID baseline with the same interface.
 
-Channel map (the MAVLink HIL_ACTUATOR_CONTROLS one): throttle 0..1, roll, pitch, yaw vanes
--1..1 of full deflection. Runs at 250 Hz (``dt = 0.004`` s) on an estimate or on ground truth.
+Channels: plant.signals.ACTUATORS (throttle 0..1, roll, pitch, yaw vanes -1..1 of full
+deflection). Runs at 250 Hz (``dt = 0.004`` s) on an estimate or on ground truth, inside the
+flight computer (controller/flight_computer.py: one compiled step of estimator, land detector
+and this law); :class:`FlightControlLaw` holds its configuration, :func:`_law_vehicle` is the
+law itself.
 
 The attitude loop acts on the design state (controller/design.py)::
 
@@ -18,12 +21,11 @@ throttle; the paper designs only the attitude loop.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from controller.land_detector import LandDetector
 from controller.spoolup import (
     COM_SPOOLUP_TIME_S,
     IDLE_THROTTLE_FRACTION,
@@ -32,64 +34,13 @@ from controller.spoolup import (
     RotorModel,
     default_rotor_model,
 )
+from plant import signals as _signals
+
+Estimate = _signals.Estimate  # alias until tests/test_offline.py and tests/test_campaign.py move
 
 N_ATT_STATES = 9
 ATT_STATE_NAMES = ("phi_err", "theta_err", "psi_err", "p", "q", "r",
                    "int_phi_err", "int_theta_err", "int_psi_err")
-
-
-@dataclass(slots=True)
-class Estimate:
-    """Vehicle state as the flight controller knows it (NED, body FRD, SI). Built at every
-    estimator step, so not frozen (a frozen dataclass takes four times longer to build): do
-    not modify one."""
-
-    t: float
-    pos_ned: np.ndarray
-    vel_ned: np.ndarray
-    quat: np.ndarray
-    rates: np.ndarray
-
-    @staticmethod
-    def from_state(t: float, x: np.ndarray) -> Estimate:
-        """Ground truth from a plant state vector (plant/state.py)."""
-        from plant.frames import dcm
-
-        r = dcm(x[6:10])
-        return Estimate(t, x[0:3].copy(), r @ x[3:6], x[6:10].copy(), x[10:13].copy())
-
-
-@dataclass(frozen=True)
-class Target:
-    """What the vehicle should do.
-
-    ``mode``: ``"idle"`` (on the ground, rotor stopped), ``"fly"`` (hold ``pos_ned`` and
-    ``yaw``, approaching them within the speed limits) or ``"attitude"`` (hold level attitude
-    at ``yaw`` and altitude ``pos_ned[2]``, no horizontal position loop: the paper's setting).
-    Speeds in m/s.
-    """
-
-    pos_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    yaw: float = 0.0
-    mode: str = "fly"
-    max_climb: float = 1.0
-    max_descent: float = 0.7
-    max_speed: float = 3.0
-
-
-@dataclass(frozen=True)
-class Command:
-    """Actuator command, normalized, and what limited it."""
-
-    throttle: float
-    roll: float
-    pitch: float
-    yaw: float
-    saturated: tuple[bool, bool, bool, bool] = (False, False, False, False)
-    attitude_setpoint: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-    def as_array(self) -> np.ndarray:
-        return np.array([self.throttle, self.roll, self.pitch, self.yaw])
 
 
 @dataclass
@@ -180,8 +131,8 @@ N_LAW_CONFIG = 64
 @njit(cache=True, error_model="numpy")
 def _law_vehicle(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent, max_speed,
                  cfg, st):
-    """The control law for one vehicle: the one implementation, behind both
-    :meth:`FlightControlLaw.update` (called from Python) and :func:`_law_kernel` (N vehicles).
+    """The control law for one vehicle: the one implementation, run by the flight computer's
+    step (controller/flight_computer.py ``fc_control``) for one vehicle or N.
 
     ``pos``, ``vel``, ``rates``, ``tpos`` (3,), ``quat`` (4,) and ``tyaw`` the inputs (float32,
     float64 or integer vectors, read as float64); ``mode`` a :data:`_MODE_CODE`; speeds m/s; ``cfg``
@@ -326,22 +277,12 @@ def _law_vehicle(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent
     return st[_U], st[_U + 1], st[_U + 2], st[_U + 3]
 
 
-@njit(cache=True, error_model="numpy")
-def _law_kernel(pos, vel, quat, rates, tpos, tyaw, mode, max_climb, max_descent, max_speed, cfg,
-                st):
-    """:func:`_law_vehicle` for N vehicles (arrays with a leading axis N, ``st``
-    (N, :data:`N_LAW_STATE`))."""
-    for i in range(pos.shape[0]):
-        _law_vehicle(pos[i], vel[i], quat[i], rates[i], tpos[i], tyaw[i], mode, max_climb,
-                     max_descent, max_speed, cfg, st[i])
-
-
 class FlightControlLaw:
     """Attitude law inside the altitude and position loops, with the mixer.
 
-    One implementation (a compiled function, :func:`_law_vehicle`) for one vehicle
-    (:meth:`update`) and for N vehicles at once (:meth:`update_batch`, used by Monte Carlo
-    campaigns). The gains, trim, gravity and period are read at construction.
+    Its configuration vector (``_cfg``, layout above), read by the one implementation, the
+    compiled :func:`_law_vehicle`, which the flight computer (controller/flight_computer.py)
+    runs for one vehicle or N. The gains, trim, gravity and period are read at construction.
 
     Parameters
     ----------
@@ -385,140 +326,7 @@ class FlightControlLaw:
              m.torque_hover, m.yaw_moment_per_command, MAX_YAW_FEEDFORWARD],
         ]).astype(float)
         assert self._cfg.shape == (N_LAW_CONFIG,)
-        self._n = 0
-        self.reset(1)
 
     @property
     def name(self) -> str:
         return self.attitude.name
-
-    def reset(self, n: int | None = None) -> None:
-        """Clear every integrator (at take-off, after landing) for ``n`` vehicles."""
-        n = self._n if n is None else n
-        self._n = n
-        self._st = np.zeros((n, N_LAW_STATE))
-        self._st1 = self._st[0] if n else None  # the row of the single vehicle
-        self.xi = self._st[:, _XI:_XI + 3]  # attitude-error integrators (views of the state)
-
-    def step(self, pos, vel, quat, rates, target_pos, target_yaw: float, mode: int,
-             max_climb: float, max_descent: float, max_speed: float
-             ) -> tuple[float, float, float, float]:
-        """One control step for one vehicle in mode ``mode`` (a :data:`_MODE_CODE`, not idle),
-        without the :class:`Estimate`, :class:`Target` and :class:`Command` objects: returns
-        (throttle, roll, pitch, yaw); the saturation flags and the attitude setpoint are in
-        the state row (:meth:`last_command`).
-
-        The vectors are numpy arrays (read as float64; C-contiguous float64 ones need no new
-        compilation of the kernel), the scalars floats."""
-        if self._n != 1:
-            self.reset(1)
-        return _law_vehicle(pos, vel, quat, rates, target_pos, target_yaw, mode, max_climb,
-                            max_descent, max_speed, self._cfg, self._st1)
-
-    def last_command(self) -> Command:
-        """The :class:`Command` of the last single-vehicle step (zeros after a reset)."""
-        return _command(self._st1.tolist())
-
-    def update(self, est: Estimate, target: Target) -> Command:
-        """One control step for one vehicle."""
-        if self._n != 1:
-            self.reset(1)
-        if target.mode not in MODES:
-            raise ValueError(f"unknown mode {target.mode!r}; expected one of {MODES}")
-        if target.mode == "idle":
-            self.reset(1)
-            return Command(0.0, 0.0, 0.0, 0.0)
-        f = np.ascontiguousarray
-        self.step(f(est.pos_ned, float), f(est.vel_ned, float), f(est.quat, float),
-                  f(est.rates, float), f(target.pos_ned, float), float(target.yaw),
-                  _MODE_CODE[target.mode], float(target.max_climb), float(target.max_descent),
-                  float(target.max_speed))
-        return self.last_command()
-
-    def update_batch(self, pos, vel, quat, rates, target_pos, target_yaw, mode="fly",
-                     max_climb=1.0, max_descent=0.7, max_speed=3.0):
-        """One control step for N vehicles (arrays with a leading axis N).
-
-        Returns
-        -------
-        u : (N, 4) commands (throttle 0..1, vanes -1..1)
-        saturated : (N, 4) bool, the command was clipped
-        attitude_setpoint : (N, 3) roll, pitch, yaw setpoints (rad)
-        """
-        if mode not in MODES:
-            raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
-        n = pos.shape[0]
-        if n != self._n:
-            self.reset(n)
-        if mode == "idle":
-            self.reset(n)
-            return np.zeros((n, 4)), np.zeros((n, 4), dtype=bool), np.zeros((n, 3))
-        f = np.ascontiguousarray
-        _law_kernel(f(pos, float), f(vel, float), f(quat, float), f(rates, float),
-                    f(np.broadcast_to(np.asarray(target_pos, float), (n, 3))),
-                    f(np.broadcast_to(np.asarray(target_yaw, float), (n,))), _MODE_CODE[mode],
-                    float(max_climb), float(max_descent), float(max_speed), self._cfg, self._st)
-        st = self._st
-        return (st[:, _U:_U + 4].copy(), st[:, _SAT:_SAT + 4] != 0.0,
-                st[:, _ATT_SP:_ATT_SP + 3].copy())
-
-
-def _command(row: list[float]) -> Command:
-    """The :class:`Command` of a state row (as a list)."""
-    return Command(row[_U], row[_U + 1], row[_U + 2], row[_U + 3],
-                   (row[_SAT] != 0.0, row[_SAT + 1] != 0.0, row[_SAT + 2] != 0.0,
-                    row[_SAT + 3] != 0.0),
-                   (row[_ATT_SP], row[_ATT_SP + 1], row[_ATT_SP + 2]))
-
-
-_DEFAULT_MAX_SPEED = Target.max_speed
-
-
-class TupleLawAdapter:
-    """The law behind the duck-typed interface of ``hil-fc`` (hil/fc_process.py):
-    ``update(t_s, estimate, target) -> (throttle, roll, pitch, yaw)`` with the flight state
-    machine's target (``pos_ned``, ``yaw``, ``climb_rate_max``, ``descent_rate_max``,
-    optionally ``max_speed``), in mode ``"fly"``, and ``"touchdown"`` once its land detector
-    (controller/land_detector.py) finds ground contact under a commanded descent. The offline
-    loop flies take-offs and landings through it too (sim/offline.py)."""
-
-    def __init__(self, law: FlightControlLaw) -> None:
-        self.law = law
-        self.land = LandDetector(law.hover_throttle)
-        self._stepped = False
-        # compile the kernel now, not in the first control step of a flight
-        law.update(Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]),
-                            np.zeros(3)), Target())
-        law.reset(1)
-
-    @property
-    def name(self) -> str:
-        return self.law.name
-
-    @property
-    def last(self) -> Command | None:
-        """The law's last :class:`Command` (None before the first step and after a reset)."""
-        return self.law.last_command() if self._stepped else None
-
-    def reset(self) -> None:
-        self.law.reset(1)
-        self.land.reset()
-        self._stepped = False
-
-    def update(self, t_s: float, estimate, target) -> tuple[float, float, float, float]:
-        self._stepped = True
-        law = self.law
-        if law._n != 1:
-            law.reset(1)
-        land = self.land
-        # FlightControlLaw.step, without its call: this runs at every control step of hil-fc
-        out = _law_vehicle(estimate.pos_ned, estimate.vel_ned, estimate.quat, estimate.rates,
-                           target.pos_ned, float(target.yaw), 3 if land.stage else 1,
-                           float(target.climb_rate_max), float(target.descent_rate_max),
-                           float(getattr(target, "max_speed", _DEFAULT_MAX_SPEED)), law._cfg,
-                           law._st1)
-        descending = target.pos_ned[2] - estimate.pos_ned[2] > DESCENT_COMMANDED_M
-        if descending or land.stage:
-            land.update(t_s, estimate.pos_ned, estimate.vel_ned, estimate.rates, out[0],
-                        descending)
-        return out

@@ -1,12 +1,13 @@
 """Factories that ``hil-fc`` loads by name (``--law controller.loader:make_law``): the project's
-flight control law from a gains file, designed now when the file does not exist."""
+flight control law from a gains file, designed now when the file does not exist; hil-fc flies it
+inside its flight computer (controller/flight_computer.py)."""
 
 from __future__ import annotations
 
-from controller.law import TupleLawAdapter
+from controller.law import FlightControlLaw
 
 
-def make_law(gains_path: str | None = None, kind: str | None = None) -> TupleLawAdapter:
+def make_law(gains_path: str | None = None, kind: str | None = None) -> FlightControlLaw:
     """The project's flight control law for ``hil-fc`` from a gains file.
 
     ``gains_path`` defaults to ``$SAUCER_GAINS`` or ``saucer_gains.json``; when the file does not
@@ -33,4 +34,4 @@ def make_law(gains_path: str | None = None, kind: str | None = None) -> TupleLaw
         params = load_params()
         doc = gains_document(design_attitude(params), params)
         write_json_atomic(path, doc)
-    return TupleLawAdapter(law_from_doc(doc, kind))
+    return law_from_doc(doc, kind)

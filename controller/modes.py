@@ -53,6 +53,8 @@ from typing import Protocol
 
 import numpy as np
 
+from plant.signals import Target  # what the law tracks (mode "fly"): the contract's
+
 __all__ = ["FlightState", "FlightStateMachine", "Outcome", "Status", "Target"]
 
 log = logging.getLogger(__name__)
@@ -131,19 +133,6 @@ class Status:
     yaw: float = 0.0
     ready: bool = True
     gcs_silence_s: float | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class Target:
-    """What the control law tracks: hold point ``pos_ned`` (m), ``yaw`` (rad), vertical rate
-    limits ``climb_rate_max`` and ``descent_rate_max`` (m/s, both positive), horizontal speed
-    limit ``max_speed`` (m/s; a mission's commanded speed, else the law's default 3 m/s)."""
-
-    pos_ned: np.ndarray
-    yaw: float
-    climb_rate_max: float
-    descent_rate_max: float
-    max_speed: float = DEFAULT_MAX_SPEED
 
 
 @dataclass(frozen=True, slots=True)

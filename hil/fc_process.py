@@ -8,6 +8,17 @@ flags and the sensor's ``time_usec``. HIL_GPS feeds the estimator and GPS_RAW_IN
 HIL_STATE_QUATERNION is the estimate with ``--truth``. Towards ground stations (``--gcs``,
 repeatable) the :class:`hil.autopilot.autopilot.Autopilot` speaks PX4's dialect of MAVLink.
 
+Scenario commands: ``hil-plant --scenario`` sends the scenario's flight commands (sim/events.py:
+arm, take-off, land) on the simulator link, each right before the HIL_SENSOR of its control step:
+COMPONENT_ARM_DISARM (COMMAND_LONG, param1 1/0), NAV_TAKEOFF (COMMAND_INT, frame
+GLOBAL_RELATIVE_ALT, ``z`` the altitude above home, m) and NAV_LAND (COMMAND_LONG, here). They are
+applied at that control step, after the sample's estimate and before the law, as the state
+machine's own arm / take-off / land (no PX4 minimum take-off altitude: the offline loop makes
+the same calls); one refused for now (TEMPORARILY_REJECTED: pre-arm checks, no estimate yet)
+is tried again at every following control step, holding back the ones after it; one refused
+otherwise is dropped. Each is answered (COMMAND_ACK on the simulator link) when decided and
+told to the ground stations (STATUSTEXT). Any other command there is UNSUPPORTED.
+
 Simulator watchdog, with PX4's timeouts: HIL_SENSOR silent for ``SIM_STALL_S`` (wall clock)
 clears the sensor health bits (SYS_STATUS sent at once); silent for ``SIM_LOSS_S``, PX4's sensor
 timeout (its sensors module's ``SENSOR_TIMEOUT``, 300 ms), means the plant died or stalled: the
@@ -19,28 +30,33 @@ that a UDP simulator (``udpin:``) learns where to send. Ground links: ``--signin
 signing), ``--gcs-sysid`` (allow-list), ``--bind`` (listeners beyond loopback), see
 ``docs/safety.md``.
 
-Interfaces expected from the controller package (duck-typed, so ``controller`` never imports
-``hil``):
+The flight computer (controller/flight_computer.py: estimator, land detector and law, one
+compiled call per control step) does the control; hil-fc translates MAVLink to and from it and
+runs the MAVLink-facing state machine, which tells it the target. What it flies:
 
-* control law, loaded by ``--law MODULE:CALLABLE`` (default ``controller.loader:make_law``): the
-  callable takes no argument and returns an object with
-  ``update(t_s, estimate, target) -> (throttle 0..1, roll, pitch, yaw vanes -1..1)``, where
-  ``estimate`` has ``pos_ned``, ``vel_ned`` (m, m/s, NED about the origin), ``quat`` (w, x, y,
-  z body-to-NED), ``rates`` (rad/s, FRD) and ``target`` has ``pos_ned`` (hold point, m), ``yaw``
-  (rad), ``climb_rate_max``, ``descent_rate_max`` (m/s, positive). Optional: ``reset()`` (called
-  at each take-off), ``tunables() -> iterable of hil.autopilot.params.Tunable`` and
-  ``set_param(name, value)`` (its tunables are then served as MAVLink parameters).
-* estimator, ``--estimator MODULE:CALLABLE`` (default ``controller.estimator:make_estimator``):
-  an object with ``update_imu(ImuReading)``, ``update_gps(GpsReading, pos_ned)`` (the fix and
-  its NED position about the origin, m) and ``estimate() -> estimate or None`` (None until
-  converged); optional ``healthy() -> bool``. Until it exists, ground truth is used (logged).
+* ``--law MODULE:CALLABLE`` (default ``controller.loader:make_law``, the gains file's law): the
+  callable takes no argument and returns a ``controller.law.FlightControlLaw`` (the compiled
+  law, flown inside the flight computer), or a plug-in law for tests and experiments: an object
+  with ``update(t_s, estimate, target) -> (throttle 0..1, roll, pitch, yaw vanes -1..1)``, called
+  in Python after the flight computer's estimate (``estimate`` a ``plant.signals.Estimate``,
+  ``target`` a ``plant.signals.Target``); optional ``reset()`` (at each take-off),
+  ``tunables() -> iterable of controller.params.Tunable`` and ``set_param(name, value)``.
+* ``--estimator MODULE:CALLABLE`` (default ``controller.estimator:make_estimator``): returns
+  the estimator's ``controller.estimator.EstimatorConfig``; the flight computer's estimator
+  starts at the first 3-D fix (its home, and the origin). ``--truth`` flies on
+  HIL_STATE_QUATERNION instead.
+
+The flight computer's parameters are served with the others: ``MPC_TILTMAX_AIR`` (deg, the tilt
+limit of the position and velocity loops, PX4's 20-89 range) and ``MPC_XY_VEL_MAX`` (m/s, the
+horizontal speed limit in every mode). Whatever flies, its commands are clipped to the channel
+ranges and a non-finite one replaced by the last good one (counted: ``law: saturated=...
+non_finite=...`` in the counter log).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import inspect
 import logging
 import math
 import os
@@ -54,7 +70,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from controller.modes import FlightState, Target, Transition
+from controller.modes import FlightState, Transition
 from hil.autopilot.params import ParamRegistry, Tunable, default_registry
 from hil.cli_args import (
     Parser,
@@ -78,17 +94,16 @@ from hil.wire import (
     hil_state_to_truth,
     mavlink2,
 )
-from plant.readings import GpsReading, ImuReading, TruthSample
+from plant import link_resolution
+from plant.signals import ACTUATORS, N_ACTUATORS, Estimate, Target
 
 if TYPE_CHECKING:
     from hil.autopilot.autopilot import Autopilot
 
 __all__ = [
-    "ControlLaw",
-    "Estimator",
     "FlightController",
-    "LawAdapter",
-    "TruthEstimator",
+    "LawGuard",
+    "PluginLaw",
     "load_factory",
     "main",
 ]
@@ -99,7 +114,6 @@ DEFAULT_SIM_URL = "tcp:127.0.0.1:4560"
 DEFAULT_LAW = "controller.loader:make_law"
 DEFAULT_ESTIMATOR = "controller.estimator:make_estimator"
 SIM_RESTART_S = 0.5  # sim time going back more than this (or at all after a reconnection): restart
-TRUTH_MAX_AGE_S = 0.1  # truth older than this (sim time) makes the truth estimator unhealthy
 TRUTH_WAIT_S = 0.002  # --truth: how long a sample waits for the truth sent right behind it
 SIM_STALL_S = 0.08  # HIL_SENSOR silence (wall clock) after which the sensors are unhealthy
 SIM_LOSS_S = 0.3  # ... and the simulator lost (PX4's SENSOR_TIMEOUT: a sensor fails after it)
@@ -110,7 +124,9 @@ SIM_HEARTBEAT_S = 1.0
 DEFAULT_GCS_URLS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")  # the autopilot's
 RACING_GAP_S = 0.0015  # samples closer than this (wall): the plant runs lockstep faster than
 # real time (in real time they come every 4 ms): then busy-poll for the next one
-_NO_OUTPUT = (0.0, 0.0, 0.0, 0.0)
+_NO_OUTPUT = tuple(c.neutral for c in ACTUATORS)
+_LO = tuple(c.lo for c in ACTUATORS)
+_HI = tuple(c.hi for c in ACTUATORS)
 _MAX_HORIZONTAL_M, _MAX_VERTICAL_M = MAX_RANGE_M
 _isfinite = math.isfinite
 _ERROR_KEYS = tuple((f"max_{k}", f"sumsq_{k}") for k in ("attitude_deg", "position_m",
@@ -121,198 +137,78 @@ def load_flight_stack() -> None:
     """Import the autopilot and the geodesy, whose modules import numba (and compile it on a
     cold cache): ``hil-fc`` opens its links before this runs (:mod:`hil.startup`), everything
     here that uses them calls it first. Cheap once done."""
-    global Autopilot, Estimate, Home, geodetic_to_ned, tm  # noqa: PLW0603
+    global Autopilot, FlightComputer, FlightControlLaw, Home, fcm, geodetic_to_ned, tm  # noqa: PLW0603
     if "tm" in globals():
         return
+    import controller.flight_computer as fcm
+    from controller.flight_computer import FlightComputer
+    from controller.law import FlightControlLaw
     from hil.autopilot import telemetry as tm
-    from hil.autopilot.autopilot import Autopilot, Estimate
+    from hil.autopilot.autopilot import Autopilot
     from plant.geodesy import Home, geodetic_to_ned
 
 
-class ControlLaw(Protocol):
-    """What ``hil-fc`` expects of the control law (see the module docstring)."""
+class PluginLaw(Protocol):
+    """A control law in Python, flown after the flight computer's estimate (see the module
+    docstring): test doubles and experiments."""
 
     def update(
-        self, t_s: float, estimate: Any, target: Target
+        self, t_s: float, estimate: Estimate, target: Target
     ) -> tuple[float, float, float, float]: ...
 
 
-class Estimator(Protocol):
-    """What ``hil-fc`` expects of the state estimator (see the module docstring)."""
-
-    def update_imu(self, imu: ImuReading) -> None: ...
-
-    def update_gps(self, gps: GpsReading, pos_ned: np.ndarray) -> None: ...
-
-    def estimate(self) -> Any: ...
-
-
-class TruthEstimator:
-    """Ground truth (HIL_STATE_QUATERNION) as the estimate: ``--truth``, and the stand-in until
-    the controller package provides an estimator."""
+class LawGuard:
+    """hil-fc's last line in front of the actuators, whatever computed the command: the
+    outputs clipped to the actuator ranges, a non-finite output, a malformed one or an
+    exception of a plug-in law replaced by the last good output; all counted (``steps``: the
+    law ran; ``saturated``: a demand was beyond a channel's range; ``non_finite``;
+    ``errors``)."""
 
     def __init__(self) -> None:
-        load_flight_stack()
-        self._truth: TruthSample | None = None
-        self._imu_time = -math.inf
-
-    def update_truth(self, truth: TruthSample) -> None:
-        self._truth = truth
-
-    def update_imu(self, imu: ImuReading) -> None:
-        self._imu_time = imu.time_s
-
-    def update_gps(self, gps: GpsReading, pos_ned: np.ndarray) -> None:
-        pass
-
-    def healthy(self) -> bool:
-        t = self._truth
-        return t is not None and self._imu_time - t.time_s <= TRUTH_MAX_AGE_S
-
-    def estimate(self) -> Estimate | None:
-        t = self._truth
-        if t is None:
-            return None
-        return Estimate(t.time_s, t.pos_ned, t.vel_ned, t.quat, t.rates)
-
-
-def _as_estimate(raw: Any) -> Estimate | None:
-    """A checked Estimate from whatever the estimator returned (None if unusable)."""
-    if raw is None:
-        return None
-    isfinite = _isfinite
-    if isinstance(raw, Estimate):  # ours (truth): only the checks, when its fields are arrays
-        try:
-            values = (raw.pos_ned.tolist() + raw.vel_ned.tolist() + raw.quat.tolist()
-                      + raw.rates.tolist())
-            # a finite sum has finite terms; only a non-finite one needs each term looked at
-            good = ((isfinite(sum(values)) or all(map(isfinite, values)))
-                    and len(raw.quat) == 4)
-        except (AttributeError, TypeError):  # not 1-D arrays of numbers: checked as others
-            pass
-        else:
-            return raw if good else None
-    try:
-        c = np.ascontiguousarray  # float64, C order: what the control law is compiled for
-        pos = c(raw.pos_ned, dtype=float).reshape(3)
-        vel = c(raw.vel_ned, dtype=float).reshape(3)
-        quat = c(raw.quat, dtype=float).reshape(4)
-        rates = c(raw.rates, dtype=float).reshape(3)
-        t = getattr(raw, "time_s", None)  # controller.law.Estimate calls it t
-        e = Estimate(float(getattr(raw, "t", math.nan) if t is None else t), pos, vel, quat, rates)
-    except (AttributeError, TypeError, ValueError):
-        return None
-    w, x, y, z = q = quat.tolist()
-    values = pos.tolist() + vel.tolist() + q + rates.tolist()
-    if not (isfinite(sum(values)) or all(map(isfinite, values))):
-        return None
-    if abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) > 0.1:
-        return None
-    return e
-
-
-def _positional_arity(fn: Any) -> int:
-    try:
-        sig = inspect.signature(fn)
-    except (TypeError, ValueError):
-        return 3
-    kinds = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
-    return sum(1 for p in sig.parameters.values() if p.kind in kinds)
-
-
-class LawAdapter:
-    """Runs the control law safely: outputs clipped to the actuator ranges, a non-finite output
-    or an exception replaced by the last good output; all counted.
-
-    Two call styles are accepted: ``update(t_s, estimate, target) -> 4 numbers`` (the contract
-    above), and ``update(estimate, target) -> Command`` of ``controller.law.FlightControlLaw``
-    (its own Estimate and Target types are then built here, its Command read by attribute).
-    """
-
-    def __init__(self, law: Any, params: ParamRegistry | None = None) -> None:
-        self.law = law
-        self._controller_style = _positional_arity(law.update) == 2
-        self._update = self._update_controller_style if self._controller_style else law.update
-        self.last = (0.0, 0.0, 0.0, 0.0)
-        self.attitude_setpoint: tuple[float, float, float] | None = None  # if the law says
+        self.last = _NO_OUTPUT
         self.counts = {"steps": 0, "saturated": 0, "non_finite": 0, "errors": 0}
-        tunables: Iterable[Tunable] = ()
-        if hasattr(law, "tunables") and params is not None:
-            tunables = list(law.tunables())
-            setter = getattr(law, "set_param", None)
-            params.register_all(tunables, on_change=setter)
-            for t in tunables:  # the registry's defaults are the law's starting values
-                if setter is not None:
-                    setter(t.name, params.get(t.name))
-
-    def current_attitude_setpoint(self) -> tuple[float, float, float] | None:
-        """The law's latest roll, pitch, yaw setpoint (rad), None before its first step: the
-        one its last Command carried, else the last ``attitude_setpoint`` of the inner law's
-        ``last`` (``controller.law.TupleLawAdapter``, whose steps return plain tuples). Read
-        at the ATTITUDE_TARGET rate, not at every control step."""
-        if self.attitude_setpoint is not None:
-            return self.attitude_setpoint
-        sp = getattr(getattr(self.law, "last", None), "attitude_setpoint", None)
-        if sp is None or len(sp) != 3 or not all(math.isfinite(v) for v in sp):
-            return None
-        return (float(sp[0]), float(sp[1]), float(sp[2]))
 
     def reset(self) -> None:
-        """Reset the law's internal state (called at each take-off)."""
-        self.last = (0.0, 0.0, 0.0, 0.0)
-        reset = getattr(self.law, "reset", None)
-        if reset is not None:
-            reset()
+        """At each take-off: the last good output is zero."""
+        self.last = _NO_OUTPUT
 
-    def step(self, t_s: float, estimate: Estimate, target: Target) -> tuple[float, ...]:
-        """One control step: (throttle 0..1, roll, pitch, yaw -1..1)."""
+    def check(self, out: Any, saturated: bool = False) -> tuple[float, float, float, float]:
+        """The output to send for the law's ``out`` (4 numbers); ``saturated``: the law itself
+        reports a demand beyond a channel's range (the flight computer's kernel clips)."""
         counts = self.counts
         counts["steps"] += 1
         try:
-            raw = self._update(t_s, estimate, target)
-            if type(raw) is not tuple and hasattr(raw, "throttle"):
-                sp = getattr(raw, "attitude_setpoint", None)
-                if sp is not None and len(sp) == 3 and all(math.isfinite(v) for v in sp):
-                    self.attitude_setpoint = tuple(float(v) for v in sp)
-                raw = (raw.throttle, raw.roll, raw.pitch, raw.yaw)
-            out = tuple(map(float, raw))
-        except Exception:  # noqa: BLE001 - the law must not take the flight controller down
-            counts["errors"] += 1
-            if counts["errors"] in (1, 10, 100):
-                log.exception("control law failed (%d times)", counts["errors"])
-            return self.last
-        if len(out) != 4:
+            raw = tuple(map(float, out))
+        except (TypeError, ValueError):
+            raw = ()
+        if len(raw) != N_ACTUATORS:
             counts["non_finite"] += 1
             return self.last
-        # min(hi, max(lo, v)), written out; never NaN or infinite, so an output equal to its
-        # clipped value is finite and in range, and only a different one needs a closer look
-        thr, roll, pitch, yaw = out
-        clipped = (
-            1.0 if thr >= 1.0 else (thr if thr > 0.0 else 0.0),
-            1.0 if roll >= 1.0 else (roll if roll > -1.0 else -1.0),
-            1.0 if pitch >= 1.0 else (pitch if pitch > -1.0 else -1.0),
-            1.0 if yaw >= 1.0 else (yaw if yaw > -1.0 else -1.0),
-        )
-        if clipped != out:
-            if not all(map(_isfinite, out)):
+        # min(hi, max(lo, v)); never NaN or infinite, so an output equal to its clipped value
+        # is finite and in range, and only a different one needs a closer look
+        clipped = tuple(hi if v >= hi else (v if v > lo else lo)
+                        for v, lo, hi in zip(raw, _LO, _HI, strict=True))
+        if clipped != raw:
+            if not all(map(_isfinite, raw)):
                 counts["non_finite"] += 1
                 return self.last
+            saturated = True
+        if saturated:
             counts["saturated"] += 1
         self.last = clipped
         return clipped
 
-    def _update_controller_style(self, t_s: float, estimate: Estimate, target: Target) -> Any:
-        from controller import law as claw
-
-        est = claw.Estimate(t_s, estimate.pos_ned, estimate.vel_ned, estimate.quat, estimate.rates)
-        tgt = claw.Target(
-            pos_ned=np.asarray(target.pos_ned, dtype=float),
-            yaw=target.yaw,
-            mode="fly",
-            max_climb=target.climb_rate_max,
-            max_descent=target.descent_rate_max,
-        )
-        return self.law.update(est, tgt)
+    def run(self, law: PluginLaw, t_s: float, estimate: Estimate, target: Target
+            ) -> tuple[float, float, float, float]:
+        """One step of a plug-in law, guarded."""
+        try:
+            out = law.update(t_s, estimate, target)
+        except Exception:  # noqa: BLE001 - the law must not take the flight controller down
+            self.counts["errors"] += 1
+            if self.counts["errors"] in (1, 10, 100):
+                log.exception("control law failed (%d times)", self.counts["errors"])
+            return self.last
+        return self.check(out)
 
 
 def load_factory(spec: str) -> Any:
@@ -338,14 +234,16 @@ class FlightController:
 
     Parameters
     ----------
-    law : object
-        Control law (see the module docstring).
+    law : FlightControlLaw or PluginLaw
+        Control law (see the module docstring): the compiled one flies inside the flight
+        computer, a plug-in one after its estimate.
     sim_url : str
         Simulator link (pymavlink connection string).
     gcs_urls : sequence of str or Link
         Ground-station links (strings, or links open as the autopilot opens them).
-    estimator : object, optional
-        State estimator; None uses ground truth (:class:`TruthEstimator`).
+    estimator : EstimatorConfig, optional
+        The flight computer's estimator's tuning; None flies on ground truth
+        (HIL_STATE_QUATERNION, ``--truth``).
     baud : int
         Serial baud rate of the simulator link.
     log_interval_s : float
@@ -381,10 +279,19 @@ class FlightController:
                                    signing_key=signing_key, gcs_sysids=gcs_sysids,
                                    params=params)
         self.autopilot.sm.on_transition = self._on_transition
-        self.law = LawAdapter(law, self.autopilot.params)
-        self.autopilot.attitude_setpoint_of = self.law.current_attitude_setpoint
-        self.estimator = estimator if estimator is not None else TruthEstimator()
-        self.truth_mode = isinstance(self.estimator, TruthEstimator)
+        self.truth_mode = estimator is None
+        self.plugin: PluginLaw | None = None
+        if not isinstance(law, FlightControlLaw):
+            if not callable(getattr(law, "update", None)):
+                raise TypeError(f"control law {type(law).__name__}: neither a "
+                                "controller.law.FlightControlLaw nor an object with "
+                                "update(t_s, estimate, target)")
+            self.plugin, law = law, None
+        self.fc = FlightComputer(law, source="truth" if self.truth_mode else "estimator",
+                                 estimator_config=estimator)
+        self.law = LawGuard()
+        self._register_params(self.autopilot.params)
+        self.autopilot.attitude_setpoint_of = self.fc.attitude_setpoint
         self.sim = Link(
             sim_url, baud=baud, name="sim", timeout_s=1.0, on_invalid=self._on_invalid_sim
         )
@@ -407,15 +314,38 @@ class FlightController:
         self._sim_hb_next = 0.0
         self.stop_event = threading.Event()
         self._last_cmd: ActuatorCommand | None = None
+        self._scenario_commands: list[Any] = []  # from the simulator link, in order
+        self._scenario_waiting: Any = None  # the command refused for now (told once)
         self._sim_connects = 0
         self._apply_transition = self.autopilot._on_transition
 
     # ------------------------------------------------------------------ simulator messages
 
+    def _register_params(self, params: ParamRegistry) -> None:
+        """Serve the flight computer's parameters, and a plug-in law's; the registry's values
+        (their defaults, or a value set while booting) are applied now."""
+        sources: list[tuple[Iterable[Tunable], Any]] = [(self.fc.tunables(), self.fc.set_param)]
+        plugin = self.plugin
+        if plugin is not None and hasattr(plugin, "tunables"):
+            sources.append((list(plugin.tunables()), getattr(plugin, "set_param", None)))
+        for tunables, setter in sources:
+            tunables = list(tunables)
+            params.register_all(tunables, on_change=setter)
+            for t in tunables:
+                if setter is not None:
+                    setter(t.name, params.get(t.name))
+
+    def _reset_law(self) -> None:
+        """At each take-off and a new simulation: the law's state (not the estimator's)."""
+        self.fc.reset()
+        self.law.reset()
+        if self.plugin is not None and hasattr(self.plugin, "reset"):
+            self.plugin.reset()
+
     def _on_transition(self, tr: Transition) -> None:
         self._apply_transition(tr)
         if tr.new is FlightState.TAKING_OFF and tr.old is not FlightState.TAKING_OFF:
-            self.law.reset()
+            self._reset_law()
 
     def _on_invalid_sim(self, msg: Any, reason: str) -> None:
         # Keep a lockstep plant going: answer a refused sample with the previous command.
@@ -482,6 +412,8 @@ class FlightController:
                 sensors.append(m)
             elif kind == "HIL_GPS":
                 self._gps(m, now)
+            elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+                self._scenario_commands.append(m)
             elif kind == "HIL_STATE_QUATERNION":
                 if self.truth_mode:
                     self._truth(m)
@@ -529,11 +461,14 @@ class FlightController:
         gps = hil_gps_to_gps(m)
         if self.autopilot.origin is None and not self.truth_mode:
             self.autopilot.set_origin(Home(gps.lat_deg, gps.lon_deg, gps.alt_m))
-        if self.autopilot.origin is not None:
-            pos = geodetic_to_ned(self.autopilot.origin, gps.lat_deg, gps.lon_deg, gps.alt_m)
+        o = self.autopilot.origin
+        if o is not None:
+            # the fix about the origin as the offline loop turns it (link_resolution, compiled)
+            pos = np.array(link_resolution.nb.geodetic_to_ned(
+                gps.lat_deg, gps.lon_deg, gps.alt_m, o.lat_deg, o.lon_deg, o.alt_m))
             if self._implausible(pos):
                 return
-            self.estimator.update_gps(gps, pos)
+            self.fc.update_gps(gps, pos)
 
     def _implausible(self, pos_ned: np.ndarray) -> bool:
         n, e, d = pos_ned.tolist() if type(pos_ned) is np.ndarray else map(float, pos_ned)
@@ -555,7 +490,7 @@ class FlightController:
         truth = hil_state_to_truth(m, ap.origin)
         if self._implausible(truth.pos_ned):
             return
-        self.estimator.update_truth(truth)
+        self.fc.update_truth(truth)
 
     def control_step(self, m: Any, now: float) -> ActuatorCommand:
         """One lockstep step for one HIL_SENSOR; returns the command sent."""
@@ -569,26 +504,17 @@ class FlightController:
         if back > SIM_RESTART_S or (reconnected and back > 0.0):
             self._simulation_restarted(t)
         ap.health.imu(now, m.fields_updated)
-        estimator = self.estimator
-        estimator.update_imu(imu)
-        estimate = _as_estimate(estimator.estimate())
-        healthy = getattr(estimator, "healthy", None)
-        ok = estimate is not None and (healthy() if healthy is not None else True)
-        ap.update_vehicle(t, estimate, ok)
-        sm = ap.sm
-        if self.land_at_s is not None and t >= self.land_at_s and not self._landed_at:
-            self._land_at(t)
-        armed = sm.armed
-        out = _NO_OUTPUT
-        if armed:
-            target = sm.target()
-            if target is not None:
-                if estimate is not None:
-                    out = self.law.step(t, estimate, target)
-                else:
-                    self.counts["no_estimate_steps"] += 1
-                    out = self.law.last
-        cmd = ActuatorCommand(out[0], out[1], out[2], out[3], armed, int(m.time_usec))
+        fc, sm = self.fc, ap.sm
+        if (self._scenario_commands or self.plugin is not None
+                or (self.land_at_s is not None and t >= self.land_at_s and not self._landed_at)):
+            u = self._decide_then_control(imu, t, now)
+        else:
+            # this step's target does not depend on its estimate (the automatic transitions
+            # run after the answer): the flight computer's one compiled call
+            out = fc.step(imu, sm.target() if sm.armed else None)
+            ap.update_vehicle(t, fc.estimate(), fc.healthy())
+            u = self._command_of(out)
+        cmd = ActuatorCommand(u[0], u[1], u[2], u[3], sm.armed, int(m.time_usec))
         self._send(cmd)
         ap.actuator = cmd
         # The automatic transitions on this sample's estimate (take-off altitude reached,
@@ -598,10 +524,89 @@ class FlightController:
         ap.update_state_machine(now)
         # (issue 14) the estimator is told whether the vehicle is in the air (never stationary
         # there), as PX4's estimator hears the land detector
-        set_in_air = getattr(estimator, "set_in_air", None)
-        if set_in_air is not None:
-            set_in_air(sm.state.in_air)
+        fc.in_air = sm.state.in_air
         return cmd
+
+    def _command_of(self, out: np.ndarray) -> tuple[float, ...]:
+        """The command to send of the flight computer's output vector, through the guard."""
+        v = out.tolist()
+        status = v[fcm.OUT_STATUS]
+        if status == fcm.STATUS_RAN:
+            sat = fcm.OUT_SAT
+            return self.law.check(v[fcm.OUT_U:fcm.OUT_U + N_ACTUATORS],
+                                  any(v[sat:sat + N_ACTUATORS]))
+        if status == fcm.STATUS_NO_ESTIMATE:
+            self.counts["no_estimate_steps"] += 1
+            return self.law.last
+        if status == fcm.STATUS_NONFINITE:
+            self.law.counts["steps"] += 1
+            self.law.counts["non_finite"] += 1
+            return self.law.last
+        return _NO_OUTPUT
+
+    def _decide_then_control(self, imu: Any, t: float, now: float) -> tuple[float, ...]:
+        """A control step whose target depends on this sample's estimate (a scenario command
+        or ``--land-at`` applied at this step), or flown by a plug-in law: the estimate, the
+        decisions, then the law (two compiled calls, or one and the plug-in)."""
+        ap, fc = self.autopilot, self.fc
+        sm = ap.sm
+        fc.sense(imu)
+        estimate = fc.estimate()
+        ap.update_vehicle(t, estimate, fc.healthy())
+        if self._scenario_commands:
+            self._apply_scenario_commands(t, now)
+        if self.land_at_s is not None and t >= self.land_at_s and not self._landed_at:
+            self._land_at(t)
+        target = sm.target() if sm.armed else None
+        if self.plugin is None:
+            return self._command_of(fc.control(target))
+        if target is None:
+            return _NO_OUTPUT
+        if estimate is None:
+            self.counts["no_estimate_steps"] += 1
+            return self.law.last
+        return self.law.run(self.plugin, t, estimate, target)
+
+    def _apply_scenario_commands(self, t_s: float, now: float) -> None:
+        """The simulator link's scenario commands, in order, at this control step (see the
+        module docstring)."""
+        from controller.modes import DENIED, TEMPORARILY_REJECTED, Outcome
+
+        ap = self.autopilot
+        queue = self._scenario_commands
+        while queue:
+            m = queue[0]
+            status = ap.status(now)
+            sm = ap.sm
+            c = m.command
+            if c == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM and m.get_type() == "COMMAND_LONG":
+                what = "arm" if m.param1 == 1.0 else "disarm"
+                outcome = sm.arm(status) if m.param1 == 1.0 else sm.disarm(status)
+            elif c == mavlink2.MAV_CMD_NAV_TAKEOFF and m.get_type() == "COMMAND_INT":
+                what = f"take-off to {m.z:g} m"
+                outcome = (sm.takeoff(status, altitude_m=float(m.z))
+                           if m.frame == mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT
+                           else Outcome(DENIED, f"take-off frame {m.frame}: give the altitude "
+                                                "above home (frame 3)"))
+            elif c == mavlink2.MAV_CMD_NAV_LAND:
+                what = "land"
+                outcome = sm.land(status)
+            else:
+                what = f"command {c}"
+                outcome = Outcome(mavlink2.MAV_RESULT_UNSUPPORTED, "not a scenario command")
+            if outcome.result == TEMPORARILY_REJECTED:
+                if self._scenario_waiting is not m:
+                    self._scenario_waiting = m
+                    log.info("scenario %s at t = %.3f s waits: %s", what, t_s, outcome.reason)
+                return
+            queue.pop(0)
+            self.sim.send(mavlink2.MAVLink_command_ack_message(
+                c, outcome.result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
+            text = f"scenario {what} at t={t_s:.3f} s" + (
+                "" if outcome.accepted else f" refused: {outcome.reason}")
+            (log.info if outcome.accepted else log.warning)(text)
+            ap.statustext(mavlink2.MAV_SEVERITY_INFO if outcome.accepted
+                          else mavlink2.MAV_SEVERITY_WARNING, text)
 
     def _land_at(self, t_s: float) -> None:
         """``--land-at``: land at this control step if in the air (once per simulation), as
@@ -627,11 +632,8 @@ class FlightController:
         ap.sm.disarm(ap.status(), force=True)
         ap.origin = ap.home = ap.home_ned = None
         ap.estimate = None
-        if self.truth_mode:
-            self.estimator = TruthEstimator()
-        elif hasattr(self.estimator, "reset"):
-            self.estimator.reset()
-        self.law.reset()
+        self.fc.reset_all()
+        self._reset_law()
         ap.statustext(mavlink2.MAV_SEVERITY_WARNING, "simulation restarted: disarmed, reset")
 
     # ------------------------------------------------------------------ loop
@@ -643,7 +645,7 @@ class FlightController:
         log.info(
             "hil-fc: sim %s, gcs %s, estimate from %s", self.sim.url,
             [gl.link.url for gl in self.autopilot.links],
-            "truth" if self.truth_mode else type(self.estimator).__name__,
+            "truth" if self.truth_mode else "the flight computer's estimator",
         )  # fmt: skip
         try:
             while not self.stop_event.is_set():
@@ -724,12 +726,16 @@ def _parser() -> argparse.ArgumentParser:
         "--gcs", action="append", default=None, metavar="URL",
         help="ground-station link, repeatable (default: udpout:127.0.0.1:14550 and :14540)",
     )  # fmt: skip
-    p.add_argument("--truth", action="store_true", help="use HIL_STATE_QUATERNION as estimate")
+    p.add_argument("--truth", action="store_true",
+                   help="fly on HIL_STATE_QUATERNION (ground truth) instead of the estimator")
     p.add_argument("--law", type=factory_spec, default=DEFAULT_LAW,
-                   help="control law factory MODULE:CALLABLE (the default reads the gains file "
-                        "$SAUCER_GAINS, else ./saucer_gains.json)")
+                   help="control law factory MODULE:CALLABLE returning a "
+                        "controller.law.FlightControlLaw or a plug-in law (update(t_s, estimate,"
+                        " target)); the default reads the gains file $SAUCER_GAINS, else "
+                        "./saucer_gains.json")
     p.add_argument("--estimator", type=factory_spec, default=DEFAULT_ESTIMATOR,
-                   help="estimator MODULE:CALLABLE")
+                   help="estimator configuration factory MODULE:CALLABLE returning a "
+                        "controller.estimator.EstimatorConfig")
     p.add_argument("--duration", type=positive_float, default=None,
                    help="stop after this many s (wall clock, from when the kernels are in)")
     p.add_argument("--land-at", type=positive_float, metavar="SECONDS",
@@ -768,37 +774,48 @@ def _gains_file() -> Path | None:
 def load_kernels(law_spec: str = DEFAULT_LAW, estimator_spec: str | None = DEFAULT_ESTIMATOR
                  ) -> tuple[Any, Any]:
     """Import and build what ``hil-fc`` flies with, compiling its kernels (or loading them
-    from numba's cache): the autopilot and geodesy, the control law, the estimator (None for
-    ``estimator_spec`` None: ground truth). Returns (law, estimator).
+    from numba's cache): the autopilot and geodesy, the flight computer, the control law, the
+    estimator's configuration (None for ``estimator_spec`` None: ground truth). Returns (law,
+    estimator configuration).
 
     Raises
     ------
     KernelLoadError
-        If the law or the estimator cannot be built; the message names which and why.
+        If the law or the estimator cannot be built, or is not what hil-fc flies; the message
+        names which and why.
     """
     load_flight_stack()
+    from controller.estimator import EstimatorConfig
+    from controller.flight_computer import warm_up
     from plant.geodesy import local_geodetic
 
     # the geodesy the first fix, truth and position telemetry need, compiled now, not in the
     # first seconds of the lockstep
     home = Home(47.0, 8.0, 500.0)
     geodetic_to_ned(home, 47.0, 8.0, 500.0)
+    link_resolution.nb.geodetic_to_ned(47.0, 8.0, 500.0, 47.0, 8.0, 500.0)  # GPS fixes
     local = local_geodetic(home)
     local.geodetic(1.0, 1.0, -1.0)
     local.to_ned(47.0, 8.0, 500.0)
+    warm_up()
     try:
         law = load_factory(law_spec)()
     except Exception as exc:  # noqa: BLE001 - a plug-in may raise anything: one line, exit 2
         raise KernelLoadError(f"control law {law_spec}: {_why(exc)}") from exc
+    if not isinstance(law, FlightControlLaw) and not callable(getattr(law, "update", None)):
+        raise KernelLoadError(f"control law {law_spec}: returned a {type(law).__name__}, neither "
+                              "a controller.law.FlightControlLaw nor an object with "
+                              "update(t_s, estimate, target)")
     estimator = None
     if estimator_spec is not None:
         try:
             estimator = load_factory(estimator_spec)()
-        except ImportError as exc:
-            log.warning("estimator %s not available (%s): using ground truth", estimator_spec,
-                        exc)
         except Exception as exc:  # noqa: BLE001
             raise KernelLoadError(f"estimator {estimator_spec}: {_why(exc)}") from exc
+        if not isinstance(estimator, EstimatorConfig):
+            raise KernelLoadError(f"estimator {estimator_spec}: returned a "
+                                  f"{type(estimator).__name__}, not a "
+                                  "controller.estimator.EstimatorConfig")
     return law, estimator
 
 

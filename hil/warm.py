@@ -22,9 +22,8 @@ def warm_law() -> object:
     import numpy as np
 
     from controller.design import make_law
-    from controller.law import TupleLawAdapter
 
-    return TupleLawAdapter(make_law({"K": np.zeros((3, 9)), "trim": {"u": [0.5, 0, 0, 0]}}))
+    return make_law({"K": np.zeros((3, 9)), "trim": {"u": [0.5, 0, 0, 0]}})
 
 
 def _warm_fc() -> None:

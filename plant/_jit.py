@@ -16,8 +16,9 @@ from pathlib import Path
 def source_hash() -> str:
     """First 16 hex digits of the SHA-256 of every source file the compiled code reads."""
     root = Path(__file__).resolve().parent.parent
-    files = sorted((root / "plant").rglob("*.py")) + [root / "controller" / "law.py",
-                                                     root / "controller" / "estimator.py"]
+    files = sorted((root / "plant").rglob("*.py")) + [
+        root / "controller" / name
+        for name in ("law.py", "estimator.py", "land_detector.py", "flight_computer.py")]
     h = hashlib.sha256()
     for f in files:
         try:

@@ -1,6 +1,7 @@
 """Reference runs of the state estimator (controller/estimator.py) through its public API.
 
-`generate` drives `Estimator` (and `FlightControllerEstimator`) through long deterministic runs:
+`generate` drives `Estimator` (and the flight computer's estimator, controller/flight_computer.py,
+hil-fc's) through long deterministic runs:
 at rest on the ground, a flight with motion, a GNSS jump rejected then reset, a barometer step
 rejected then accepted, non-finite and malformed readings of every kind, time stamps going
 backwards, a magnetometer disturbance, IMU gaps longer than ``max_dt``, TRIAD alignment at
@@ -32,9 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from controller.estimator import Estimator, EstimatorConfig, FlightControllerEstimator
+from controller.estimator import Estimator, EstimatorConfig
+from controller.flight_computer import FlightComputer
 from plant.frames import dcm, euler_to_quat
-from plant.geodesy import Home
+from plant.geodesy import Home, geodetic_to_ned
 from plant.params import load_params
 from plant.readings import GpsReading
 from plant.sensors import SensorConfig, SensorSuite
@@ -418,19 +420,27 @@ def _align(home: Home) -> Run:
 
 
 def _fc(home: Home) -> Run:
-    """`FlightControllerEstimator` (hil-fc's interface): nothing before the first 3D fix."""
+    """The flight computer's estimator (hil-fc's; written against its adapter of then,
+    FlightControllerEstimator): nothing before the first 3D fix, its home there. A fix is fused
+    at the next step, before its IMU sample (as hil-fc applies HIL_GPS first): the same state
+    as when it was fused right after this step's sample."""
     run = Run("fc")
     sensors = SensorSuite(SensorConfig(), home, seed=31)
-    fc = FlightControllerEstimator()
+    fc = FlightComputer(None)
     force = np.array([0.0, 0.0, -G])
     rep = dataclasses.replace
+    origin: list[Home] = []
 
     def step(t: float, fix_type: int = 3) -> None:
         r = sensors.imu(t, LEVEL, ZERO, force, ZERO, ZERO)
-        fc.update_imu(r)
+        fc.step(r, None)
         fix = sensors.gps(t, ZERO, ZERO)
         if fix is not None:
-            fc.update_gps(rep(fix, fix_type=fix_type), None)
+            if fix_type >= 3 and not origin:
+                origin.append(Home(fix.lat_deg, fix.lon_deg, fix.alt_m))
+            pos = geodetic_to_ned(origin[0], fix.lat_deg, fix.lon_deg, fix.alt_m) if origin \
+                else None
+            fc.update_gps(rep(fix, fix_type=fix_type), pos)
         e = fc.estimate()
         run.rows.append((math.nan,) * 14 if e is None else
                         (e.t, *e.pos_ned.tolist(), *e.vel_ned.tolist(), *e.quat.tolist(),
@@ -443,7 +453,8 @@ def _fc(home: Home) -> Run:
     for k in range(int(round(1.6 / IMU_DT))):
         step(t, fix_type=1 if k < 50 else 3)
         if k == 250:
-            fc.reset()
+            fc.reset_all()
+            origin.clear()
         t += IMU_DT
     return run
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import socket
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ from hil.autopilot import heartbeat as hb
 from hil.autopilot import telemetry as tm
 from hil.autopilot.autopilot import Autopilot, Estimate
 from hil.autopilot.params import ParamProtocol, Tunable, default_registry
-from hil.fc_process import LawAdapter
+from hil.fc_process import LawGuard
 from hil.link import Link
 from hil.wire import (
     FIELDS_ALL,
@@ -523,7 +524,11 @@ def test_validator_rejects_with_a_reason():
     assert validate(command(22, math.inf)) is not None
 
 
-def test_law_adapter_clips_and_survives():
+def test_law_guard_clips_and_survives():
+    """hil-fc's guard in front of the actuators (hil.fc_process.LawGuard) on a plug-in law:
+    clipped to the channel ranges, a non-finite output or an exception replaced by the last
+    good output, all counted."""
+
     class Law:
         def __init__(self):
             self.out = (0.5, 0.0, 0.0, 0.0)
@@ -534,36 +539,39 @@ def test_law_adapter_clips_and_survives():
             return self.out
 
     law = Law()
-    adapter = LawAdapter(law)
+    guard = LawGuard()
     est = Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
-    assert adapter.step(0.0, est, None) == (0.5, 0.0, 0.0, 0.0)
+    assert guard.run(law, 0.0, est, None) == (0.5, 0.0, 0.0, 0.0)
     law.out = (1.7, -3.0, 0.2, 0.0)
-    assert adapter.step(0.0, est, None) == (1.0, -1.0, 0.2, 0.0)
+    assert guard.run(law, 0.0, est, None) == (1.0, -1.0, 0.2, 0.0)
     law.out = (math.nan, 0.0, 0.0, 0.0)
-    assert adapter.step(0.0, est, None) == (1.0, -1.0, 0.2, 0.0)  # last good output
+    assert guard.run(law, 0.0, est, None) == (1.0, -1.0, 0.2, 0.0)  # last good output
     law.out = None
-    assert adapter.step(0.0, est, None) == (1.0, -1.0, 0.2, 0.0)
-    assert adapter.counts == {"steps": 4, "saturated": 1, "non_finite": 1, "errors": 1}
+    assert guard.run(law, 0.0, est, None) == (1.0, -1.0, 0.2, 0.0)
+    law.out = (0.5, 0.0)  # malformed
+    assert guard.run(law, 0.0, est, None) == (1.0, -1.0, 0.2, 0.0)
+    assert guard.counts == {"steps": 4, "saturated": 1, "non_finite": 2, "errors": 1}
 
 
-def test_law_adapter_speaks_controller_law_style():
-    """controller.law.FlightControlLaw's update(estimate, target) -> Command is bridged."""
-    claw = pytest.importorskip("controller.law")
+def test_the_compiled_law_flies_inside_the_flight_computer():
+    """controller.law.FlightControlLaw is flown by the flight computer (one compiled step),
+    on the state machine's Target (plant.signals.Target)."""
+    from controller import law as claw
+    from controller.flight_computer import FlightComputer
     from controller.modes import Target
 
     pid = claw.PidAttitude(np.full(3, 1.0), np.full(3, 0.1), np.full(3, 0.2), np.zeros(3))
-    law = claw.FlightControlLaw(pid, hover_throttle=0.5)
-    adapter = LawAdapter(law)
-    assert adapter._controller_style
+    fc = FlightComputer(claw.FlightControlLaw(pid, hover_throttle=0.5), source="truth")
     target = Target(np.array([0.0, 0.0, -3.0]), 0.0, 1.5, 0.7)
     t = 0.0
     while t < claw.COM_SPOOLUP_TIME_S + 3.0:  # past the rotor's spool-up and take-off ramp
-        out = adapter.step(t, Estimate(t, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]),
-                                       np.zeros(3)), target)  # fmt: skip
+        fc.update_truth(SimpleNamespace(time_s=t, pos_ned=np.zeros(3), vel_ned=np.zeros(3),
+                                        quat=np.array([1.0, 0, 0, 0]), rates=np.zeros(3)))
+        out = fc.step(np.concatenate([[t], np.zeros(12)]), target)
         t += 0.004
-    assert adapter.counts["errors"] == 0, "controller law call failed"
-    assert len(out) == 4 and out[0] > 0.5  # below the target: more than hover throttle
-    assert adapter.attitude_setpoint is not None and len(adapter.attitude_setpoint) == 3
+    cmd = fc.command()
+    assert cmd.throttle > 0.5 and out[0] == cmd.throttle  # below the target: above hover
+    assert fc.attitude_setpoint() is not None and len(fc.attitude_setpoint()) == 3
 
 
 def test_random_commands_and_params_always_answered_never_raise(station):

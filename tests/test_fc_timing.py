@@ -82,7 +82,7 @@ def test_land_at_is_honoured_at_the_control_step(fc):
     from controller.modes import FlightState
 
     fc.land_at_s = 1.0
-    ap, est = fc.autopilot, fc.estimator
+    ap, est = fc.autopilot, fc.fc  # the flight computer, on truth
     states = {}
     for k in range(1, 300):  # 250 Hz steps up to 1.196 s
         t = 0.004 * k

@@ -25,7 +25,7 @@ from controller.design import make_law
 from controller.estimator import Estimator
 from controller.flight_computer import FlightComputer, FlightComputerBatch
 from controller.land_detector import LandDetector
-from controller.law import DESCENT_COMMANDED_M
+from controller.law import DESCENT_COMMANDED_M, N_LAW_STATE, _law_vehicle
 from plant.frames import dcm
 from plant.geodesy import Home, geodetic_to_ned
 from plant.params import load_params
@@ -53,17 +53,19 @@ class TodaysPath:
     estimator created at the first 3-D fix with its home there (``FlightControllerEstimator``),
     the law's kernel in mode fly, touchdown once the land detector has a stage
     (``TupleLawAdapter.update``), clipped, and a non-finite output or a missing estimate
-    replaced by the last command (``LawAdapter``)."""
+    replaced by the last command (``LawAdapter``). Before those classes went, this stream was
+    checked equal, step for step, to them too."""
 
     def __init__(self, law) -> None:
         self.law = law
+        self.st = np.zeros(N_LAW_STATE)  # the law's state row (FlightControlLaw kept it)
         self.land = LandDetector(law.hover_throttle)
         self.est: Estimator | None = None
         self.last_estimate = None
         self.last = (0.0, 0.0, 0.0, 0.0)
 
     def reset(self) -> None:
-        self.law.reset(1)
+        self.st[:] = 0.0
         self.land.reset()
         self.last = (0.0, 0.0, 0.0, 0.0)
 
@@ -83,10 +85,10 @@ class TodaysPath:
         if e is None:
             return self.last, e
         land = self.land
-        out = self.law.step(e.pos_ned, e.vel_ned, e.quat, e.rates, target.pos_ned,
-                            float(target.yaw), 3 if land.stage else 1,
-                            float(target.climb_rate_max), float(target.descent_rate_max),
-                            float(target.max_speed))
+        out = _law_vehicle(e.pos_ned, e.vel_ned, e.quat, e.rates, target.pos_ned,
+                           float(target.yaw), 3 if land.stage else 1,
+                           float(target.climb_rate_max), float(target.descent_rate_max),
+                           float(target.max_speed), self.law._cfg, self.st)
         descending = target.pos_ned[2] - e.pos_ned[2] > DESCENT_COMMANDED_M
         if descending or land.stage:
             land.update(t, e.pos_ned, e.vel_ned, e.rates, out[0], descending)

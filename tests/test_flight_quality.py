@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from controller.design import make_law
+from controller.flight_computer import N_IMU, FlightComputer
 from controller.land_detector import (
     GROUND_CONTACT,
     LANDED,
@@ -18,10 +19,11 @@ from controller.land_detector import (
     MAYBE_LANDED,
     LandDetector,
 )
-from controller.law import Estimate, Target
 from controller.spoolup import COM_SPOOLUP_TIME_S, IDLE_THROTTLE_FRACTION, MPC_TKO_RAMP_T_S
 from plant.params import load_params
 from plant.scenario import load_scenario
+from plant.signals import Estimate, Target, TruthSample
+from plant.state import make_state
 from plant.trim import resting_state
 from sim.offline import TAKEOFF_AT_S, fly
 
@@ -98,25 +100,35 @@ def test_on_the_estimator_the_attitude_settles_to_its_setpoint_within_3_s(doc):
     assert s["position_return_time_s"] is not None and s["position_return_time_s"] <= 10.0
 
 
+def _on_truth(doc, state: np.ndarray) -> FlightComputer:
+    """The flight computer of the gains document flying on a fixed truth (a plant state)."""
+    fc = FlightComputer(make_law(doc, "h2hinf"), source="truth")
+    e = Estimate.from_state(0.0, state)
+    fc.update_truth(TruthSample(0.0, e.quat, e.rates, e.pos_ned, e.vel_ned, 0.0, 0.0, 0.0,
+                                np.zeros(3), 0.0))
+    return fc
+
+
+def _steps(fc: FlightComputer, target: Target, n: int):
+    for k in range(n):
+        fc.step(np.concatenate([[0.004 * k], np.zeros(N_IMU)]), target)
+        yield fc.command()
+
+
 def test_horizontal_integral_is_bounded_by_the_tilt_limit(doc):
     """Held 20 m from its target in still air (a position it cannot reach, estimate frozen), the
     velocity integral grows only until its own acceleration is the tilt limit's, g tan 25 deg."""
-    law = make_law(doc, "h2hinf")
-    level = np.array([1.0, 0.0, 0.0, 0.0])
-    est = Estimate(0.0, np.array([0.0, 0.0, -3.0]), np.zeros(3), level, np.zeros(3))
-    for _ in range(250 * 60):
-        law.update(est, Target(pos_ned=np.array([20.0, 0.0, -3.0])))
-    g = law.gains
-    integral_accel = g.vel_i * law._st[0, 3]
+    fc = _on_truth(doc, make_state(pos_ned=(0.0, 0.0, -3.0)))
+    for _ in _steps(fc, Target(np.array([20.0, 0.0, -3.0])), 250 * 60):
+        pass
+    g = fc.law.gains
+    integral_accel = g.vel_i * fc._st[3]  # the law's state row: the velocity integral (north)
     assert 0.0 < integral_accel <= 9.80665 * math.tan(g.max_tilt) + 1e-9
 
 
 def test_a_hover_start_has_no_spool_up_and_no_yaw_feed_forward(doc):
-    law = make_law(doc, "h2hinf")
-    level = np.array([1.0, 0.0, 0.0, 0.0])
-    est = Estimate(0.0, np.array([0.0, 0.0, -3.0]), np.zeros(3), level, np.zeros(3))
-    for _ in range(50):
-        c = law.update(est, Target(pos_ned=np.array([0.0, 0.0, -3.0])))
+    fc = _on_truth(doc, make_state(pos_ned=(0.0, 0.0, -3.0)))
+    for c in _steps(fc, Target(np.array([0.0, 0.0, -3.0])), 50):
         assert c.throttle == pytest.approx(doc["trim"]["u"][0], rel=1e-3)
         assert c.yaw == pytest.approx(doc["trim"]["u"][3], abs=1e-6)
 
@@ -124,11 +136,9 @@ def test_a_hover_start_has_no_spool_up_and_no_yaw_feed_forward(doc):
 def test_spool_up_yaw_feed_forward_opposes_the_spin_up_reaction(doc):
     """On the ground at the start of the take-off ramp the throttle rises: the law's rotor model
     predicts a spin-up, whose reaction (+z on the body) the yaw vanes are set against."""
-    law = make_law(doc, "h2hinf")
-    x = resting_state(PARAMS)
-    est = Estimate.from_state(0.0, x)
-    tgt = Target(pos_ned=np.array([0.0, 0.0, -3.0]))
-    yaws = [law.update(est, tgt).yaw for _ in range(int(250 * COM_SPOOLUP_TIME_S) + 100)]
+    fc = _on_truth(doc, resting_state(PARAMS))
+    tgt = Target(np.array([0.0, 0.0, -3.0]))
+    yaws = [c.yaw for c in _steps(fc, tgt, int(250 * COM_SPOOLUP_TIME_S) + 100)]
     assert min(yaws) < doc["trim"]["u"][3] - 0.05
 
 

@@ -29,7 +29,9 @@ from hil.autopilot.rate_limit import ReportLimiter
 from hil.link import Link
 from hil.wire import ActuatorCommand, mavlink2
 from plant.geodesy import Home, geodetic_to_ned, ned_to_geodetic
+from plant.signals import Estimate
 
+# Estimate: alias until tests/test_autopilot.py, test_mission.py, harness/fuzz.py move
 __all__ = ["Autopilot", "DEFAULT_GCS_URLS", "Estimate"]
 
 log = logging.getLogger(__name__)
@@ -41,22 +43,6 @@ REPORT_PERIOD_S, REPORT_BURST = 1.0, 3  # refusals: STATUSTEXT and log lines per
 # refusals of these are logged but get no STATUSTEXT (PX4 sends none for them either)
 QUIET_REFUSALS = (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_SET_MESSAGE_INTERVAL,
                   M.MAV_CMD_GET_MESSAGE_INTERVAL)  # fmt: skip
-
-
-@dataclass(slots=True)
-class Estimate:
-    """State estimate handed to the control law and telemetry (built at every control step, so
-    not frozen: a frozen dataclass takes four times longer to build; do not modify one).
-
-    pos_ned: position about the origin (m); vel_ned (m/s); quat: body-to-NED (w, x, y, z);
-    rates: body rates FRD (rad/s); time_s: time of validity (s).
-    """
-
-    time_s: float
-    pos_ned: np.ndarray
-    vel_ned: np.ndarray
-    quat: np.ndarray
-    rates: np.ndarray
 
 
 @dataclass
