@@ -273,6 +273,13 @@ def saucer_design(small: bool = False, vertex_box: bool = False) -> dict[str, fl
     nominal = design_attitude(params, w, robust=False, check_box=False)
     res["saucer_nominal_cpu_s"] = time.process_time() - cpu0
     res["saucer_mixed_nominal_solve_s"] = nominal.result.solve_time
+    cpu0 = time.process_time()
+    again = mixed_h2_hinf(g["A"], g["B2"], Bw_inf=g["Bw_inf"], Cz_inf=g["Cz_inf"],
+                          Dzu_inf=g["Dzu_inf"], Bw_h2=g["Bw_h2"], Cz_h2=g["Cz_h2"],
+                          Dzu_h2=g["Dzu_h2"], gamma_inf=nominal.gamma_inf, alpha=w.alpha,
+                          cone_deg=w.cone_deg, gain_bound=w.gain_bound)
+    res["saucer_mixed_nominal_cpu_s"] = time.process_time() - cpu0
+    res["saucer_mixed_nominal_same_gain"] = bool(np.allclose(again.K, nominal.K))
     res["saucer_nominal_synthesis_s"] = nominal.times["synthesis_s"]
     res["saucer_mixed_nominal_status"] = nominal.result.status
     res["saucer_mixed_nominal_gamma_inf"] = nominal.gamma_inf
@@ -446,7 +453,8 @@ def main(argv: list[str] | None = None) -> int:
           f"without region/gain bound {fig['saucer_lmi_hinf_optimum_unconstrained']:.6g} "
           f"({fig['saucer_lmi_vs_riccati_gap_pct']:+.4f} %)")
     print(f"  mixed, nominal plant : {_target(fig['saucer_mixed_nominal_solve_s'], 0.3)} "
-          f"({fig['saucer_mixed_nominal_status']}), H-inf optimum and mixed "
+          f"({fig['saucer_mixed_nominal_status']}); designed again, CPU "
+          f"{_target(fig['saucer_mixed_nominal_cpu_s'], 0.3).strip()}; H-inf optimum and mixed "
           f"{fig['saucer_nominal_synthesis_s']:.3f} s (CPU {fig['saucer_nominal_cpu_s']:.3f} s "
           f"for the whole nominal design), gamma_inf {fig['saucer_mixed_nominal_gamma_inf']:.4g}")
     if "saucer_robust_total_s" in fig:
