@@ -326,6 +326,23 @@ def fc_vehicle_step(t, imu, gps, has_gps, truth, target, mode, est_st, est_hist,
     fc_control(t, target, mode, usable, fc_cfg, fc_st, out)
 
 
+# One buffer of a FlightComputer's per-step vectors (fewer arguments to dispatch from Python)
+IO_IMU = 0
+IO_GPS = IO_IMU + N_IMU
+IO_TRUTH = IO_GPS + N_GPS
+IO_TARGET = IO_TRUTH + N_TRUTH
+IO_OUT = IO_TARGET + N_TARGET
+N_IO = IO_OUT + N_OUT
+
+
+@njit(cache=True, error_model="numpy")
+def _fc_step_io(t, io, has_gps, mode, est_st, est_hist, est_cnt, est_cfg, fc_cfg, fc_st):
+    """:func:`fc_vehicle_step` on the vectors of one buffer (``IO_*`` offsets)."""
+    fc_vehicle_step(t, io[IO_IMU:IO_GPS], io[IO_GPS:IO_TRUTH], has_gps, io[IO_TRUTH:IO_TARGET],
+                    io[IO_TARGET:IO_OUT], mode, est_st, est_hist, est_cnt, est_cfg, fc_cfg,
+                    fc_st, io[IO_OUT:N_IO])
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def fc_batch_step(t, imu, gps, has_gps, truth, target, mode, est_st, est_hist, est_cnt, est_cfg,
                   fc_cfg, fc_st, out):
@@ -366,10 +383,13 @@ def _new_fc_state() -> np.ndarray:
     return st
 
 
-def warm_up() -> None:
+def warm_up(batch: bool = False) -> None:
     """Compile the flight computer's kernels (or load them from numba's cache) once per
-    process, on throwaway state, so that no compilation falls into a control loop."""
+    process, on throwaway state, so that no compilation falls into a control loop; ``batch``:
+    the batch's (``prange``) kernel too (hil-fc does not need it)."""
     global _warm
+    if batch and not _warm_batch:
+        _warm_up_batch()
     if _warm:
         return
     warm_up_estimator()
@@ -385,12 +405,22 @@ def warm_up() -> None:
         fc._kernel_step(0.004, MODE_FLY, True)
         fc._sense(0.008, True)
         fc._control(0.008, MODE_FLY, True)
-    batch = FlightComputerBatch(law, 1)
-    batch.step(np.zeros(1), np.zeros((1, N_IMU)), np.zeros((1, N_TARGET)), MODE_OFF)
     _warm = True
 
 
+def _warm_up_batch() -> None:
+    global _warm_batch
+    from controller.law import OuterLoopGains, StateFeedbackAttitude
+
+    law = FlightControlLaw(StateFeedbackAttitude(np.zeros((3, 9)), np.zeros(3)), 0.5,
+                           gains=OuterLoopGains())
+    batch = FlightComputerBatch(law, 1)
+    batch.step(np.zeros(1), np.zeros((1, N_IMU)), np.zeros((1, N_TARGET)), MODE_OFF)
+    _warm_batch = True
+
+
 _warm = False
+_warm_batch = False
 
 
 class FlightComputer:
@@ -436,13 +466,14 @@ class FlightComputer:
         self._est_hist = np.zeros((history_rows(self.estimator_config), N_HIST_COLS))
         self._est_cnt = np.zeros(N_COUNTERS, dtype=np.int64)
         self._est_cfg = np.zeros(N_EST_CONFIG)
-        self._imu = np.zeros(N_IMU)
-        self._gps = np.zeros(N_GPS)
+        self._io = np.zeros(N_IO)  # the step's vectors, views of one buffer
+        self._imu = self._io[IO_IMU:IO_GPS]
+        self._gps = self._io[IO_GPS:IO_TRUTH]
         self._has_gps = False
-        self._truth = np.zeros(N_TRUTH)
-        self._target = np.zeros(N_TARGET)
+        self._truth = self._io[IO_TRUTH:IO_TARGET]
+        self._target = self._io[IO_TARGET:IO_OUT]
         self._target_of: Any = None  # the Target object last copied into self._target
-        self.out = np.zeros(N_OUT)
+        self.out = self._io[IO_OUT:N_IO]
         self.home: Home | None = None
         self.reset_all()
 
@@ -537,9 +568,8 @@ class FlightComputer:
 
     # ------------------------------------------------------------------ the step
     def _kernel_step(self, t: float, mode: int, has_gps: bool) -> None:
-        fc_vehicle_step(t, self._imu, self._gps, has_gps, self._truth, self._target, mode,
-                        self._est_st, self._est_hist, self._est_cnt, self._est_cfg, self._cfg,
-                        self._st, self.out)
+        _fc_step_io(t, self._io, has_gps, mode, self._est_st, self._est_hist, self._est_cnt,
+                    self._est_cfg, self._cfg, self._st)
 
     def _sense(self, t: float, has_gps: bool) -> bool:
         return fc_sense(t, self._imu, self._gps, has_gps, self._truth, self._est_st,
@@ -558,16 +588,30 @@ class FlightComputer:
         t = self._load_imu(imu)
         mode = self._load_target(target)
         has_gps, self._has_gps = self._has_gps, False
-        fc_vehicle_step(t, self._imu, self._gps, has_gps, self._truth, self._target, mode,
-                        self._est_st, self._est_hist, self._est_cnt, self._est_cfg, self._cfg,
-                        self._st, self.out)
+        _fc_step_io(t, self._io, has_gps, mode, self._est_st, self._est_hist, self._est_cnt,
+                    self._est_cfg, self._cfg, self._st)
         return self.out
 
-    def sense(self, imu: ImuReading | np.ndarray) -> np.ndarray:
+    def step_values(self, t: float, imu: Any, target: Target | Any | None) -> np.ndarray:
+        """:meth:`step` on the IMU sample's time ``t`` (s) and its :data:`N_IMU` values in the
+        ``IMU_*`` order (any sequence of floats: hil-fc passes HIL_SENSOR's fields as they
+        come), without an ImuReading."""
+        self._imu[:] = imu
+        mode = self._load_target(target)
+        has_gps, self._has_gps = self._has_gps, False
+        _fc_step_io(t, self._io, has_gps, mode, self._est_st, self._est_hist, self._est_cnt,
+                    self._est_cfg, self._cfg, self._st)
+        return self.out
+
+    def sense(self, imu: ImuReading | np.ndarray, t: float | None = None) -> np.ndarray:
         """The first half of :meth:`step` (the estimate only), for a caller that must read the
         estimate before it chooses the target (hil-fc's ``--land-at`` step); follow it with
-        :meth:`control`. Returns :attr:`out`."""
-        t = self._load_imu(imu)
+        :meth:`control`. ``imu`` as :meth:`step`'s, or with ``t`` as :meth:`step_values`'s.
+        Returns :attr:`out`."""
+        if t is None:
+            t = self._load_imu(imu)
+        else:
+            self._imu[:] = imu
         has_gps, self._has_gps = self._has_gps, False
         self._sense_t = t
         self._sense(t, has_gps)

@@ -2,9 +2,10 @@
 
 The plant is the simulator server (``--sim``, default ``tcp:127.0.0.1:4560``; or ``udpin:``, or a
 serial device with ``--baud``). Each HIL_SENSOR (250 Hz) is one control step in lockstep: the
-estimate is updated, the flight state machine advances, the control law runs against the
-state machine's target, and HIL_ACTUATOR_CONTROLS goes back at once with the armed and lockstep
-flags and the sensor's ``time_usec``. HIL_GPS feeds the estimator and GPS_RAW_INT;
+flight computer's one compiled call (the pending fix and this sample into the estimate, the land
+detector, the law on the state machine's target), HIL_ACTUATOR_CONTROLS back at once with the
+armed and lockstep flags and the sensor's ``time_usec``, then the state machine's automatic
+transitions (effective from the next sample). HIL_GPS feeds the estimator and GPS_RAW_INT;
 HIL_STATE_QUATERNION is the estimate with ``--truth``. Towards ground stations (``--gcs``,
 repeatable) the :class:`hil.autopilot.autopilot.Autopilot` speaks PX4's dialect of MAVLink.
 
@@ -90,11 +91,11 @@ from hil.wire import (
     ActuatorCommand,
     hil_actuator_controls_fields,
     hil_gps_to_gps,
-    hil_sensor_to_imu,
     hil_state_to_truth,
     mavlink2,
 )
 from plant import link_resolution
+from plant import link_resolution as lr
 from plant.signals import ACTUATORS, N_ACTUATORS, Estimate, Target
 
 if TYPE_CHECKING:
@@ -125,12 +126,21 @@ DEFAULT_GCS_URLS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")  # the a
 RACING_GAP_S = 0.0015  # samples closer than this (wall): the plant runs lockstep faster than
 # real time (in real time they come every 4 ms): then busy-poll for the next one
 _NO_OUTPUT = tuple(c.neutral for c in ACTUATORS)
-_LO = tuple(c.lo for c in ACTUATORS)
-_HI = tuple(c.hi for c in ACTUATORS)
+assert N_ACTUATORS == 4  # LawGuard.check is written out for four channels
+_LO0, _LO1, _LO2, _LO3 = (c.lo for c in ACTUATORS)
+_HI0, _HI1, _HI2, _HI3 = (c.hi for c in ACTUATORS)
 _MAX_HORIZONTAL_M, _MAX_VERTICAL_M = MAX_RANGE_M
 _isfinite = math.isfinite
 _ERROR_KEYS = tuple((f"max_{k}", f"sumsq_{k}") for k in ("attitude_deg", "position_m",
                                                           "velocity_mps"))
+
+
+def _imu_values(m: Any) -> tuple[float, ...]:
+    """HIL_SENSOR's fields in the flight computer's IMU layout (controller.flight_computer
+    ``IMU_*``: gyro, accelerometer, magnetometer, pressure altitude, absolute pressure,
+    temperature), the values hil.wire.hil_sensor_to_imu decodes, without its arrays."""
+    return (m.xgyro, m.ygyro, m.zgyro, m.xacc, m.yacc, m.zacc, m.xmag, m.ymag, m.zmag,
+            m.pressure_alt, m.abs_pressure, m.temperature)
 
 
 def load_flight_stack() -> None:
@@ -184,10 +194,13 @@ class LawGuard:
         if len(raw) != N_ACTUATORS:
             counts["non_finite"] += 1
             return self.last
-        # min(hi, max(lo, v)); never NaN or infinite, so an output equal to its clipped value
-        # is finite and in range, and only a different one needs a closer look
-        clipped = tuple(hi if v >= hi else (v if v > lo else lo)
-                        for v, lo, hi in zip(raw, _LO, _HI, strict=True))
+        # min(hi, max(lo, v)), written out; never NaN or infinite, so an output equal to its
+        # clipped value is finite and in range, and only a different one needs a closer look
+        a, b, c, d = raw
+        clipped = (_HI0 if a >= _HI0 else (a if a > _LO0 else _LO0),
+                   _HI1 if b >= _HI1 else (b if b > _LO1 else _LO1),
+                   _HI2 if c >= _HI2 else (c if c > _LO2 else _LO2),
+                   _HI3 if d >= _HI3 else (d if d > _LO3 else _LO3))
         if clipped != raw:
             if not all(map(_isfinite, raw)):
                 counts["non_finite"] += 1
@@ -496,8 +509,8 @@ class FlightController:
         """One lockstep step for one HIL_SENSOR; returns the command sent."""
         self.counts["sensor_steps"] += 1
         ap = self.autopilot
-        imu = hil_sensor_to_imu(m)
-        t = imu.time_s
+        t = m.time_usec * lr.USEC  # as hil.wire.hil_sensor_to_imu decodes HIL_SENSOR
+        imu = _imu_values(m)
         connects = self.sim.connects
         reconnected, self._sim_connects = connects != self._sim_connects, connects
         back = ap.sim_time_s - t
@@ -511,7 +524,7 @@ class FlightController:
         else:
             # this step's target does not depend on its estimate (the automatic transitions
             # run after the answer): the flight computer's one compiled call
-            out = fc.step(imu, sm.target() if sm.armed else None)
+            out = fc.step_values(t, imu, sm.target() if sm.armed else None)
             ap.update_vehicle(t, fc.estimate(), fc.healthy())
             u = self._command_of(out)
         cmd = ActuatorCommand(u[0], u[1], u[2], u[3], sm.armed, int(m.time_usec))
@@ -550,7 +563,7 @@ class FlightController:
         decisions, then the law (two compiled calls, or one and the plug-in)."""
         ap, fc = self.autopilot, self.fc
         sm = ap.sm
-        fc.sense(imu)
+        fc.sense(imu, t)
         estimate = fc.estimate()
         ap.update_vehicle(t, estimate, fc.healthy())
         if self._scenario_commands:

@@ -107,3 +107,20 @@ def test_land_at_is_passed_on_by_the_demo():
     from ground_station import demo
 
     assert '"--land-at", str(a.land_at)' in inspect.getsource(demo.main)
+
+
+def test_the_sensor_values_are_the_wires():
+    """hil-fc hands HIL_SENSOR's fields to the flight computer as hil.wire decodes them."""
+    from controller import flight_computer as fcm
+    from hil.wire import hil_sensor_to_imu
+
+    m = M.MAVLink_hil_sensor_message(4000, 0.1, -0.2, -9.7, 0.01, -0.02, 0.03, 0.21, 0.02,
+                                     0.43, 954.3, 0.0, 488.5, 11.5, 0x1FFF, 0)
+    imu = hil_sensor_to_imu(m)
+    v = np.array(fcp._imu_values(m))
+    assert np.array_equal(v[fcm.IMU_GYRO:fcm.IMU_GYRO + 3], imu.gyro)
+    assert np.array_equal(v[fcm.IMU_ACCEL:fcm.IMU_ACCEL + 3], imu.accel)
+    assert np.array_equal(v[fcm.IMU_MAG:fcm.IMU_MAG + 3], imu.mag)
+    assert (v[fcm.IMU_PRESSURE_ALT], v[fcm.IMU_ABS_PRESSURE], v[fcm.IMU_TEMPERATURE]) == (
+        imu.pressure_alt, imu.abs_pressure, imu.temperature)
+    assert m.time_usec * fcp.lr.USEC == imu.time_s
