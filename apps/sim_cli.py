@@ -1,4 +1,4 @@
-"""``hil-sim``: the offline closed loop (nonlinear plant 1 kHz, control law 250 Hz, no network).
+"""``hil-sim``: the offline closed loop (nonlinear plant 1 kHz, flight computer 250 Hz, no network).
 
 ``hil-sim --scenario paper --out DIR`` flies the scenario with the H2/H-infinity design and the
 PID baseline and writes ``summary.json``, one time-series table per controller, and PNG plots of
@@ -97,30 +97,6 @@ def plot_overview(rec, path: Path, gust_time: float | None) -> None:
     plt.close(fig)
 
 
-def largest_gust(scenario, params, doc, kind: str, hi: float = 12.0, tol: float = 0.25) -> float:
-    """Largest step gust from the south (air velocity toward the north, m/s) the design rides
-    out without any actuator saturating for more than one second, by bisection on short runs
-    (gust 2 s after start, 10 s long)."""
-    from controller.design import make_law
-    from sim.offline import fly
-
-    sc = scenario.with_(duration=10.0, land_at=None)
-
-    def ok(v: float) -> bool:
-        s = sc.with_(wind=[{"type": "step", "t": 2.0, "north": v}])
-        r = fly(s, params, make_law(doc, kind, params["environment.gravity"]))
-        sm = r.summary
-        return not sm["diverged"] and sm["longest_saturation_s"] <= 1.0
-
-    lo = 0.0
-    if ok(hi):
-        return hi
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return lo
-
-
 def check_files(a, kinds: list[str]) -> str | None:
     """What is wrong with the options' files and values (before anything runs), or None."""
     unknown = [k for k in kinds if k not in CONTROLLERS]
@@ -173,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="gains file from hil-design (designed now if it does not exist)")
     ap.add_argument("--controllers", default="h2hinf,pid",
                     help="comma-separated: h2hinf, pid (default both)")
+    ap.add_argument("--estimate", choices=("estimator", "truth", "truth-noise"),
+                    help="what the flight computer flies on (default: the scenario's "
+                         "control.estimator, whose default is the estimator)")
     ap.add_argument("--no-envelope", action="store_true",
                     help="skip the search for the largest gust ridden out")
     ap.add_argument("--no-progress", action="store_true")
@@ -196,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     from plant.atomic_io import write_json_atomic
     from plant.params import ParameterError, load_params
     from plant.scenario import ScenarioError, load_scenario
-    from sim.offline import fly
+    from sim.offline import fly, largest_gust
 
     try:
         params = load_params(a.params)
@@ -228,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         bar = _progress_bar(scenario.duration, f"{scenario.name} {kind}",
                             not a.no_progress and sys.stderr.isatty())
         t0 = time.perf_counter()
-        rec = fly(scenario, params, law, progress=bar)
+        rec = fly(scenario, params, law, progress=bar, estimate=a.estimate)
         if bar is not None:
             bar.close()
         rec.summary["wall_time_s"] = time.perf_counter() - t0
@@ -240,8 +219,10 @@ def main(argv: list[str] | None = None) -> int:
         summary["controllers"][rec.controller] = rec.summary
     if not a.no_envelope and scenario.gust_time is not None:
         for rec in records:
-            rec.summary["largest_gust_ridden_mps"] = largest_gust(scenario, params, doc,
-                                                                  rec.controller)
+            t0 = time.perf_counter()
+            rec.summary["largest_gust_ridden_mps"] = largest_gust(
+                scenario, params, laws[rec.controller], estimate=a.estimate)
+            rec.summary["envelope_wall_time_s"] = time.perf_counter() - t0
     if len(records) == 2:
         h, p = (summary["controllers"].get("h2hinf"), summary["controllers"].get("pid"))
         if h and p:
@@ -266,8 +247,9 @@ def main(argv: list[str] | None = None) -> int:
         plot_overview(rec, out / f"overview_{rec.controller}.png", scenario.gust_time)
     for rec in records:
         s = rec.summary
-        print(f"{rec.controller:>7}: peak dev roll {s['peak_roll_dev_deg']:.2f} pitch "
-              f"{s['peak_pitch_dev_deg']:.2f} yaw {s['peak_yaw_dev_deg']:.2f} deg, settled "
+        print(f"{rec.controller:>7} on {s['estimate']}: peak dev roll "
+              f"{s['peak_roll_dev_deg']:.2f} pitch {s['peak_pitch_dev_deg']:.2f} yaw "
+              f"{s['peak_yaw_dev_deg']:.2f} deg, settled "
               f"to the setpoint {_s(s['settling_time_to_setpoint_s'])}, to the final attitude "
               f"{_s(s['settling_time_to_final_s'])}, position back within "
               f"{s['position_band_m']} m {_s(s['position_return_time_s'])}, saturated "

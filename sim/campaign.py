@@ -427,7 +427,13 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
     from plant.frames import euler_to_quat
     from plant.geodesy import Home
     from sim.loop import BatchClosedLoop
-    from sim.offline import FlightRecord, initial_state, sensor_config_of, summarize
+    from sim.offline import (
+        _SCORED_COLUMNS,
+        FlightRecord,
+        initial_state,
+        sensor_config_of,
+        summarize,
+    )
 
     t0 = time.perf_counter()
     cpu0 = time.process_time()
@@ -453,12 +459,12 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
         noise_seeds=[s.sensor_seed for s in scen], noise_levels=scen[0].truth_noise or None,
         sensor_config=sensor_config_of(scen[0]),
         sensor_seeds=[s.sensor_seed for s in scen], home=Home(*plants[0].home),
-        origin="home", columns=_RECORD_COLUMNS, threads=threads)
+        origin="home", columns=_SCORED_COLUMNS, threads=threads)
     tick = None if progress is None else (lambda m: progress(nv * m / (c.duration * CONTROL_HZ)))
     loop.run(progress=tick)
     n = loop.n_steps
     n_env = n // ENVELOPE_DECIMATION
-    att = [_RECORD_COLUMNS.index(k) for k in ("roll_deg", "pitch_deg", "yaw_deg")]
+    att = [_SCORED_COLUMNS.index(k) for k in ("roll_deg", "pitch_deg", "yaw_deg")]
     out_rows: dict[str, list[dict[str, Any]]] = {}
     envelope: dict[str, np.ndarray] = {}
     diverged = loop.diverged
@@ -482,12 +488,6 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
     return ChunkResult(out_rows, envelope, time.perf_counter() - t0, nv * n * (PHYSICS_HZ //
                                                                               CONTROL_HZ),
                        time.process_time() - cpu0)
-
-
-# the columns of sim.loop.COLUMNS a campaign records: what the figures and the envelope read
-_RECORD_COLUMNS = ("t", "roll_deg", "pitch_deg", "yaw_deg", "roll_sp_deg", "pitch_sp_deg",
-                   "yaw_sp_deg", "pn", "pe", "pd", "throttle", "roll_vane", "pitch_vane",
-                   "yaw_vane")
 
 
 # ----------------------------------------------------------------------------------- campaign

@@ -33,9 +33,13 @@ from sim.events import TAKEOFF_AT_S, Schedule
 from sim.loop import COLUMNS, CONTROL_HZ, PHYSICS_HZ, UNITS, ClosedLoop
 
 __all__ = ["COLUMNS", "CONTROL_HZ", "PHYSICS_HZ", "UNITS", "TAKEOFF_AT_S", "FlightRecord",
-           "fly", "initial_state", "make_loop", "scenario_source", "sensor_config_of",
-           "summarize"]
+           "fly", "initial_state", "largest_gust", "make_loop", "scenario_source",
+           "sensor_config_of", "summarize"]
 
+# the columns of COLUMNS that summarize reads
+_SCORED_COLUMNS = ("t", "roll_deg", "pitch_deg", "yaw_deg", "roll_sp_deg", "pitch_sp_deg",
+                   "yaw_sp_deg", "pn", "pe", "pd", "throttle", "roll_vane", "pitch_vane",
+                   "yaw_vane")
 _SOURCE_OF_SCENARIO = {"sensors": "estimator", "truth": "truth", "truth_noise": "truth-noise"}
 
 
@@ -135,6 +139,49 @@ def make_loop(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
         sensor_seed=scenario.sensor_seed, home=Home(*plant_params.home), wire=wire,
         in_air=not ground, origin="first-fix" if ground else "home")
     return loop, hold
+
+
+def largest_gust(scenario: Scenario, design: SaucerParams, law: FlightControlLaw,
+                 estimate: str | None = None, hi: float = 12.0, step: float = 0.125,
+                 wire: bool = True, threads: int | None = None) -> float:
+    """Largest step gust from the south (air velocity toward the north, m/s) the design rides
+    out without diverging and without any actuator saturating for more than one second, on
+    short flights of the scenario (the gust 2 s after a hover start, 10 s long): every
+    strength of the grid ``0, step, ..., hi`` flown in one batch; the answer is the last
+    strength before the first that fails (``hi`` if none fails).
+
+    Parameters
+    ----------
+    scenario, design, law, estimate, wire : as :func:`fly`
+    hi : the largest strength tried (m/s)
+    step : the grid's spacing (m/s)
+    threads : numba threads of the batch (None: numba's default)
+    """
+    from plant.geodesy import Home
+    from plant.wind import wind_from_config
+    from sim.loop import BatchClosedLoop
+
+    sc = scenario.with_(duration=10.0, land_at=None, initial_state="hover")
+    strengths = np.arange(0.0, hi + step / 2, step)
+    n = len(strengths)
+    plant_params = sc.plant_params(design)
+    x0 = initial_state(sc, design)
+    winds = [[{"type": "step", "t": 2.0, "north": float(v)}] for v in strengths]
+    loop = BatchClosedLoop(
+        [plant_params] * n, np.tile(x0, (n, 1)), [wind_from_config(w) for w in winds],
+        [law] * n, x0[0:3], math.radians(sc.yaw_deg), sc.mode, sc.duration,
+        estimate=scenario_source(sc, estimate), noise_seeds=[sc.sensor_seed] * n,
+        noise_levels=sc.truth_noise or None, sensor_config=sensor_config_of(sc),
+        sensor_seeds=[sc.sensor_seed] * n, home=Home(*plant_params.home), wire=wire,
+        origin="home", columns=_SCORED_COLUMNS, threads=threads)
+    loop.run()
+    for j in range(n):
+        sj = sc.with_(wind=winds[j])
+        rec = FlightRecord(loop.full_record(j), law.name, sj.name, {})
+        sm = summarize(rec, sj, x0[0:3], bool(loop.diverged[j]))
+        if sm["diverged"] or sm["longest_saturation_s"] > 1.0:
+            return float(strengths[j - 1]) if j else 0.0
+    return float(strengths[-1])
 
 
 def sensor_config_of(scenario: Scenario):
