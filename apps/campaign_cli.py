@@ -85,6 +85,9 @@ def campaign_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sampling", choices=("lhs", "random"), help="override campaign.sampling")
     ap.add_argument("--designs", help="override campaign.designs, comma-separated "
                     f"({', '.join(DESIGNS)})")
+    ap.add_argument("--estimate", choices=("estimator", "truth", "truth-noise"),
+                    help="override campaign.estimate: what the flight computers fly on (default "
+                         "the estimator; truth-noise: the truth with the [noise] errors)")
     ap.add_argument("--chunk", type=positive_int,
                     help="override campaign.chunk (flights per batch)")
     ap.add_argument("--dask", nargs="?", const="local", default=None, metavar="ADDRESS",
@@ -112,7 +115,7 @@ def campaign_main(argv: list[str] | None = None) -> int:
     try:
         c = load_campaign(a.campaign)
         over: dict[str, Any] = {}
-        for key in ("flights", "duration", "seed", "sampling", "chunk"):
+        for key in ("flights", "duration", "seed", "sampling", "chunk", "estimate"):
             if getattr(a, key) is not None:
                 over[key] = getattr(a, key)
         if a.designs:
@@ -142,8 +145,9 @@ def campaign_main(argv: list[str] | None = None) -> int:
                        progress=not a.no_progress and sys.stderr.isatty())
     s = write_outputs(res, out, files, a.params, plots=not a.no_plots)
     sp = s["speed"]
-    print(f"campaign {c.name}: {sp['flights']} flights of {c.duration:g} s "
-          f"({c.flights} samples x {len(c.designs)} designs) in {sp['wall_s']:.1f} s on "
+    print(f"campaign {c.name}: {sp['flights']} flights of {c.duration:g} s on the "
+          f"{c.estimate} ({c.flights} samples x {len(c.designs)} designs) in "
+          f"{sp['wall_s']:.1f} s on "
           f"{res.executor}" + (f" (+{res.setup_s:.1f} s cluster start)" if res.setup_s else "")
           + f": {sp['flights_per_s']:.2f} flights/s, "
           f"{sp['sim_s_per_wall_s']:.0f} simulated s per wall s, "

@@ -137,6 +137,9 @@ def test_small_campaign_writes_its_files(small_run):
     assert [r["design"] for r in rows] == [d for d in c.designs for _ in range(c.flights)]
     assert set(cp.CSV_COLUMNS) == set(rows[0])
     s = json.loads((out / "summary.json").read_text())
+    # flown on the flight computers' estimators, as the table and the summary say
+    assert c.estimate == s["campaign"]["estimate"] == "estimator"
+    assert {r["estimate"] for r in rows} == {"estimator"}
     for d in c.designs:
         ds = s["designs"][d]
         assert ds["flights"] == c.flights and 0.0 <= ds["pass_rate"] <= 1.0
@@ -180,7 +183,7 @@ def test_worst_case_rerun_with_strong_turbulence_and_a_divergence(gains):
     """The exactness holds where it is hardest: strong Dryden turbulence (the wind changes at
     every physics step) and a PID flight that diverges mid-record."""
     doc, _ = gains
-    c = small_campaign(flights=2, designs=("h2hinf", "pid"),
+    c = small_campaign(flights=2, designs=("h2hinf", "pid"), estimate="truth-noise",
                        box={**small_campaign().box, "dryden_w20_mps": (6.0, 8.0),
                             "gust_time_s": (4.0, 5.0), "gust_strength_mps": (5.0, 6.0),
                             "initial_roll_deg": (4.5, 5.0), "initial_pitch_deg": (4.5, 5.0),
@@ -214,6 +217,7 @@ def test_dask_local_cluster_gives_the_same_table(small_run, gains, tmp_path):
     ({"campaign": {"sampling": "sobol"}}, "campaign.sampling"),
     ({"campaign": {"designs": ["h2hinf", "lqr"]}}, "campaign.designs"),
     ({"campaign": {"flights": 0}}, "campaign.flights"),
+    ({"campaign": {"estimate": "gps"}}, "campaign.estimate"),
     ({"campaign": {"duration": math.nan}}, "campaign.duration"),
     ({"criteria": {"max_roll": 3.0}}, "criteria.max_roll"),
     ({"noise": {"att_deg": -1.0}}, "noise.att_deg"),
