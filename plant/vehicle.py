@@ -15,8 +15,8 @@ from plant.components.duct import duct_drag, momentum_drag
 from plant.components.gravity import gravity_force
 from plant.components.ground import ground_contact
 from plant.components.gyro import gyroscopic_moment
-from plant.components.rotor import motor_lag, rotor_flow, rotor_reaction_torque
-from plant.components.vanes import servo_rate, vane_loads
+from plant.components.rotor import motor_lag, pitch_trig, rotor_flow_pre, rotor_reaction_torque
+from plant.components.vanes import servo_rate, stall_exp, vane_loads_pre
 from plant.frames import quat_to_dcm
 from plant.params import P_I, P_IINV, P_MASS
 from plant.state import N_STATE
@@ -31,19 +31,19 @@ DIAG_CONTACT = 9  # 9:12 ground contact force, body axes (N)
 N_DIAG = 12
 
 
-@njit(cache=True, error_model="numpy")
-def evaluate(x, u, wind_ned, p, xdot, diag):
-    """State derivative ``xdot`` (written in place) of the full nonlinear model.
+@njit(cache=True, error_model="numpy", inline="always")
+def _constants(p):
+    """The transcendental functions of the parameters alone, computed once per vehicle and call
+    instead of at every evaluation: (cos, sin) of the blade pitch, the stall sigmoid's exp."""
+    ct, st = pitch_trig(p)
+    return ct, st, stall_exp(p)
 
-    Parameters
-    ----------
-    x : (17,) state (plant/state.py)
-    u : (4,) actuator commands: throttle 0..1, roll, pitch, yaw vanes -1..1
-    wind_ned : (3,) air velocity in NED (m/s)
-    p : packed parameters (plant/params.py)
-    xdot : (17,) output
-    diag : (N_DIAG,) output of diagnostics (specific force etc.), see DIAG_*
-    """
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _derivative(x, u, wind_ned, p, c, xdot, diag, with_diag):
+    """:func:`evaluate` with the vehicle's constants ``c = _constants(p)``; the diagnostics
+    are written only ``with_diag`` (a constant where this is inlined: RK4's later stages skip
+    them)."""
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     r = quat_to_dcm(qw, qx, qy, qz)
     ub, vb, wb = x[3], x[4], x[5]
@@ -57,11 +57,11 @@ def evaluate(x, u, wind_ned, p, xdot, diag):
     ay = vb - (r[1] * wn + r[4] * we + r[7] * wd)
     az = wb - (r[2] * wn + r[5] * we + r[8] * wd)
 
-    s, thrust, torque, _ = rotor_flow(omega, -az, p)
+    s, thrust, torque, _ = rotor_flow_pre(omega, -az, p, c[0], c[1])
     omega_dot = motor_lag(omega, u[0], torque, p)
 
     gx, gy, gz = gravity_force(r[6], r[7], r[8], p)
-    vfx, vfy, vfz, vmx, vmy, vmz = vane_loads(s, d_roll, d_pitch, d_yaw, p)
+    vfx, vfy, vfz, vmx, vmy, vmz = vane_loads_pre(s, d_roll, d_pitch, d_yaw, p, c[2])
     dfx, dfy, dfz, dmx, dmy, dmz = duct_drag(ax, ay, az, p)
     mfx, mfy, mfz, mmx, mmy, mmz = momentum_drag(ax, ay, s + az, p)
     cfx, cfy, cfz, cmx, cmy, cmz = ground_contact(x[2], r, ub, vb, wb, pr, qr, rr, p)
@@ -108,6 +108,8 @@ def evaluate(x, u, wind_ned, p, xdot, diag):
     xdot[15] = servo_rate(d_pitch, u[2], p)
     xdot[16] = servo_rate(d_yaw, u[3], p)
 
+    if not with_diag:
+        return
     diag[0] = fx_ng / m
     diag[1] = fy_ng / m
     diag[2] = fz_ng / m
@@ -122,37 +124,65 @@ def evaluate(x, u, wind_ned, p, xdot, diag):
     diag[11] = cfz
 
 
+
+@njit(cache=True, error_model="numpy")
+def evaluate(x, u, wind_ned, p, xdot, diag):
+    """State derivative ``xdot`` (written in place) of the full nonlinear model.
+
+    Parameters
+    ----------
+    x : (17,) state (plant/state.py)
+    u : (4,) actuator commands: throttle 0..1, roll, pitch, yaw vanes -1..1
+    wind_ned : (3,) air velocity in NED (m/s)
+    p : packed parameters (plant/params.py)
+    xdot : (17,) output
+    diag : (N_DIAG,) output of diagnostics (specific force etc.), see DIAG_*
+    """
+    _derivative(x, u, wind_ned, p, _constants(p), xdot, diag, True)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rk4_step(x, u, wind_ned, p, c, dt, work):
+    """One classical RK4 step of ``dt`` (s) of ``x`` in place (see :func:`rk4_inplace`), the
+    vehicle's constants ``c`` given; the quaternion renormalised.
+
+    The four stages are one loop around one inlined derivative (a quarter of the code to
+    compile); the first stage evaluates ``xt``, a copy of ``x``.
+    """
+    xt = work[4]
+    diag = work[5]
+    for i in range(N_STATE):
+        xt[i] = x[i]
+    for stage in range(4):
+        k = work[stage]
+        _derivative(xt, u, wind_ned, p, c, k, diag, stage == 0)
+        if stage < 3:
+            h = dt if stage == 2 else 0.5 * dt
+            for i in range(N_STATE):
+                xt[i] = x[i] + h * k[i]
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    for i in range(N_STATE):
+        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    nq = np.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= nq
+
+
 @njit(cache=True, error_model="numpy")
 def rk4_inplace(x, u, wind_ned, p, dt, n_steps, work):
     """Advance ``x`` in place by ``n_steps`` classical RK4 steps of ``dt`` (s).
 
     Inputs and wind are held over the steps. The quaternion is renormalised after each step.
     ``work`` is a scratch array from :func:`new_work` (rows 0-3 the stages, 4 the trial
-    state, row 5 the diagnostics: ``work[5, :N_DIAG]`` those of the last step's first stage).
+    state, row 5 the diagnostics: ``work[5, :N_DIAG]`` those of the last step's first stage;
+    the later stages write none).
     """
-    n = x.shape[0]
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    xt = work[4]
-    diag = work[5]
+    c = _constants(p)
     for _ in range(n_steps):
-        evaluate(x, u, wind_ned, p, k1, diag)
-        for i in range(n):
-            xt[i] = x[i] + 0.5 * dt * k1[i]
-        evaluate(xt, u, wind_ned, p, k2, diag[N_STATE:])
-        for i in range(n):
-            xt[i] = x[i] + 0.5 * dt * k2[i]
-        evaluate(xt, u, wind_ned, p, k3, diag[N_STATE:])
-        for i in range(n):
-            xt[i] = x[i] + dt * k3[i]
-        evaluate(xt, u, wind_ned, p, k4, diag[N_STATE:])
-        for i in range(n):
-            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        nq = np.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-        for i in range(6, 10):
-            x[i] /= nq
+        _rk4_step(x, u, wind_ned, p, c, dt, work)
 
 
 @njit(cache=True, error_model="numpy")
@@ -170,8 +200,9 @@ def rk4_steps_inplace(x, u_in, u, winds, stride, p, dt, n_steps, work, wind_now)
             return False
     for i in range(u_in.shape[0]):
         u[i] = u_in[i]
+    c = _constants(p)
     for j in range(n_steps):
-        rk4_inplace(x, u, winds[j * stride], p, dt, 1, work)
+        _rk4_step(x, u, winds[j * stride], p, c, dt, work)
     if n_steps > 0:
         last = winds[(n_steps - 1) * stride]
         for i in range(3):
@@ -216,8 +247,10 @@ def rk4_batch_winds_inplace(xs, us, winds, ps, dt):
     for c in prange(ns):
         work = np.empty((6, N_STATE + N_DIAG))
         for i in range(c * nv // ns, (c + 1) * nv // ns):
+            x, u, p = xs[i], us[i], ps[i]
+            k = _constants(p)
             for j in range(m):
-                rk4_inplace(xs[i], us[i], winds[j, i], ps[i], dt, 1, work)
+                _rk4_step(x, u, winds[j, i], p, k, dt, work)
     return True
 
 

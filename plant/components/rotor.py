@@ -56,7 +56,23 @@ from plant.params import (
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def pitch_trig(p):
+    """(cos, sin) of the blade pitch at 3/4 radius: the vehicle's constants that
+    :func:`rotor_flow_pre` takes, computed once per vehicle instead of at every evaluation."""
+    theta = p[P_THETA]
+    return math.cos(theta), math.sin(theta)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def rotor_flow(omega, v_climb, p):
+    """Flow through the disc and the rotor's loads: :func:`rotor_flow_pre` with
+    :func:`pitch_trig` of ``p``."""
+    ct, st = pitch_trig(p)
+    return rotor_flow_pre(omega, v_climb, p, ct, st)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rotor_flow_pre(omega, v_climb, p, ct, st):
     """Flow through the disc and the rotor's loads.
 
     Parameters
@@ -64,6 +80,7 @@ def rotor_flow(omega, v_climb, p):
     omega : rotor speed (rad/s)
     v_climb : climb speed of the rotor through the air along the thrust axis (m/s)
     p : packed parameters
+    ct, st : cos and sin of the blade pitch, ``pitch_trig(p)``
 
     Returns
     -------
@@ -90,9 +107,7 @@ def rotor_flow(omega, v_climb, p):
     # induced torque: small inflow angles (T_r s / omega, written without the division) blended
     # into the stopped, stalled blade's flat-plate torque by the inflow angle at 3/4 radius
     small_angle = kb * ((2.0 / 3.0) * omega * radius * p[P_THETA] - s) * s
-    theta = p[P_THETA]
-    ct = math.cos(theta)
-    stopped = -0.5 * p[P_NB] * rho * p[P_CHORD] * r2 * s * abs(s) * ct * ct * math.sin(theta)
+    stopped = -0.5 * p[P_NB] * rho * p[P_CHORD] * r2 * s * abs(s) * ct * ct * st
     ut = 0.75 * omega * radius
     ut2 = ut * ut
     den = ut2 + s * s

@@ -37,12 +37,26 @@ from plant.params import (
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def stall_exp(p):
+    """exp(2 M alpha_0) of the stall sigmoid (sharpness M, stall angle alpha_0): the vehicle's
+    constant that :func:`vane_coefficients_pre` and :func:`vane_loads_pre` take, computed once
+    per vehicle instead of at every evaluation."""
+    return math.exp(2.0 * p[P_VM] * p[P_VSTALL])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def vane_coefficients(delta, p):
     """Lift and drag coefficients of one vane at deflection ``delta`` (rad)."""
+    return vane_coefficients_pre(delta, p, stall_exp(p))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def vane_coefficients_pre(delta, p, e_stall):
+    """:func:`vane_coefficients` with ``e_stall = stall_exp(p)``."""
     m = p[P_VM]
     ds = p[P_VSTALL]
     e1 = math.exp(-m * (delta - ds))
-    e2 = math.exp(2.0 * m * ds) / e1  # = exp(m (delta + ds)), one exp instead of two
+    e2 = e_stall / e1  # = exp(m (delta + ds)), one exp instead of two
     blend = (1.0 + e1 + e2) / ((1.0 + e1) * (1.0 + e2))
     sd = math.sin(delta)
     cl_lin = p[P_VA] * delta
@@ -55,11 +69,17 @@ def vane_coefficients(delta, p):
 @njit(cache=True, error_model="numpy", inline="always")
 def vane_loads(s, d_roll, d_pitch, d_yaw, p):
     """Forces (N) and moments (N m) of the three vane groups in the duct flow ``s`` (m/s)."""
+    return vane_loads_pre(s, d_roll, d_pitch, d_yaw, p, stall_exp(p))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def vane_loads_pre(s, d_roll, d_pitch, d_yaw, p, e_stall):
+    """:func:`vane_loads` with ``e_stall = stall_exp(p)``."""
     ve = s / p[P_SIGMA]
     qs = 0.5 * p[P_RHO] * ve * smooth_abs(ve) * p[P_VS]
-    cl_r, cd_r = vane_coefficients(d_roll, p)
-    cl_p, cd_p = vane_coefficients(d_pitch, p)
-    cl_y, cd_y = vane_coefficients(d_yaw, p)
+    cl_r, cd_r = vane_coefficients_pre(d_roll, p, e_stall)
+    cl_p, cd_p = vane_coefficients_pre(d_pitch, p, e_stall)
+    cl_y, cd_y = vane_coefficients_pre(d_yaw, p, e_stall)
     lift_roll = p[P_NROLL] * qs * cl_r
     lift_pitch = p[P_NPITCH] * qs * cl_p
     fx = lift_pitch
