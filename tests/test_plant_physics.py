@@ -352,3 +352,39 @@ def test_step_input_forms_and_a_rejected_input_changes_nothing():
     assert np.array_equal(a.x, x) and a.t == t
     a.step(tr.u, 0)
     assert np.array_equal(a.x, x) and a.t == t
+
+
+def _textbook_rk4(x, u, wind, p, dt):
+    """Classical RK4 written out in NumPy around `derivative`, the quaternion renormalised:
+    the reference the compiled stage loop must equal bit for bit (same operations, same
+    order)."""
+    k1 = derivative(x, u, wind, p)
+    k2 = derivative(x + 0.5 * dt * k1, u, wind, p)
+    k3 = derivative(x + 0.5 * dt * k2, u, wind, p)
+    k4 = derivative(x + dt * k3, u, wind, p)
+    x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    nq = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    x[6:10] = x[6:10] / nq
+    return x
+
+
+def test_compiled_rk4_equals_the_textbook_rk4_bit_for_bit_and_keeps_first_stage_diagnostics():
+    from plant.vehicle import N_DIAG, new_work, rk4_inplace
+
+    tr = trim(PARAMS)
+    rng = np.random.default_rng(3)
+    p = PARAMS.perturbed(inertia=1.1, mass=0.95).vector
+    for x0 in (tr.x, resting_state(PARAMS)):  # in the air, and on its feet (contact)
+        x = x0.copy()
+        x[10:13] += rng.normal(scale=0.3, size=3)
+        x[14:17] = [0.3, -0.5, 0.7]  # vanes past the stall angle
+        u = np.array([0.9, 1.0, -1.0, 0.2])
+        wind = np.array([2.0, -1.0, 0.5])
+        ref = x.copy()
+        work = new_work()
+        for _ in range(20):
+            before = x.copy()
+            rk4_inplace(x, u, wind, p, 1e-3, 1, work)
+            ref = _textbook_rk4(ref, u, wind, p, 1e-3)
+            assert np.array_equal(x, ref)
+            assert np.array_equal(work[5, :N_DIAG], diagnostics(before, u, wind, p))
