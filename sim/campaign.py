@@ -2,23 +2,21 @@
 
 A campaign file (TOML, shipped ones in ``plant/campaigns/``, found by name) declares the box
 (inertia, mass and vane-effectiveness factors, step-gust time, direction and strength, Dryden
-intensity, initial roll and pitch), the truth-noise levels (each flight has its own seeds), the
-number of flights, the sampling (Latin hypercube or random, seeded), the duration, the pass/fail
-criteria and the designs to compare. Every design flies every sample.
+intensity, initial roll and pitch), what the flight computers fly on (``campaign.estimate``:
+the estimator on seeded noisy sensors by default, or truth, or truth plus the ``[noise]``
+errors), the number of flights, the sampling (Latin hypercube or random, seeded), the duration,
+the pass/fail criteria and the designs to compare. Every design flies every sample.
 
-The engine flies a chunk of samples with every design together: the plant state and parameters
-of all vehicles in a :class:`plant.sim.BatchSimulator`, stepped at 1 kHz by the plant's own RK4
-(the four physics steps of a control period in one parallel call with a new wind at each step:
-:meth:`plant.sim.BatchSimulator.step_winds`), the law of each design with
-:meth:`controller.law.FlightControlLaw.update_batch` at 250 Hz, the wind of every flight computed
-per physics step by :class:`plant.wind.BatchWind`. Each flight of a chunk is the
-very computation ``hil-sim`` does for its scenario alone (:func:`sim.offline.fly`): the same
-initial state, the same wind at every physics step (the batched wind gives the scalar wind
-objects' floats bit for bit, interpolation included), the same truth noise
-(:mod:`plant.truth_noise`), the same compiled RK4 and law kernel and the same figures
-(:func:`sim.offline.summarize`). So a worst flight, written out as a scenario file, reruns alone
-with ``hil-sim --scenario FILE`` to the same numbers, and a chunk's results do not depend on
-which other flights share it: in-process and Dask runs give the same table.
+The engine flies a chunk of samples with every design together in one
+:class:`sim.loop.BatchClosedLoop` (design-major; the designs of a sample share its plant,
+initial state, wind and seeds): the closed loop compiled end to end, a ``prange`` over the
+vehicles advancing one simulated second per call. Each flight of a chunk is the very computation
+``hil-sim`` does for its scenario alone (:func:`sim.offline.fly`, the same per-vehicle functions
+of sim/loop.py): the same initial state, wind at every physics step, sensors and their noise,
+flight computer and figures (:func:`sim.offline.summarize`). So a worst flight, written out as a
+scenario file, reruns alone with ``hil-sim --scenario FILE`` to the same numbers, and a chunk's
+results do not depend on which other flights share it: in-process and Dask runs give the same
+table.
 
 Files written to ``--out``: ``flights.csv`` (one row per design and flight: the sample, the
 figures, pass/fail), ``summary.json`` (pass rates, worst flights with their rerun commands,
