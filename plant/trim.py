@@ -4,6 +4,11 @@ Hover and steady level flight (forward speed in the helicopter mode of the paper
 a tilt of at most 30 deg). Unknowns: throttle, the three vane commands, roll and pitch; the
 heading, the ground velocity and the wind are given. The residual is the full state derivative
 except the position rates, and a trim is accepted only below ``tol`` (default 1e-9).
+
+The solve is one compiled call (`_solve`): Newton's method on the six residuals (the body
+accelerations u', v', w', p', q', r' of plant.vehicle's compiled `evaluate`) with a
+central-difference Jacobian and a backtracking line search, from level attitude and then two
+nose-down pitch guesses.
 """
 
 from __future__ import annotations
@@ -12,12 +17,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import root
+from numba import njit
 
-from plant.frames import dcm, euler_to_quat
+from plant.frames import euler_to_quat, quat_to_dcm
 from plant.params import P_DMAX, P_WMAX, SaucerParams
 from plant.state import N_STATE, make_state
-from plant.vehicle import derivative
+from plant.vehicle import N_DIAG, evaluate
 
 
 class TrimError(RuntimeError):
@@ -48,19 +53,144 @@ class Trim:
         return math.degrees(math.acos(math.cos(self.roll) * math.cos(self.pitch)))
 
 
-def _state_of(z, yaw, vel_ned, pos_ned, p):
-    throttle, cr, cp, cy, roll, pitch = z
-    q = euler_to_quat(roll, pitch, yaw)
-    r = dcm(q)
-    vel_body = r.T @ np.asarray(vel_ned, dtype=float)
-    dmax = p.vector[P_DMAX]
-    x = make_state(pos_ned=pos_ned, vel_body=vel_body, quat=q,
-                   omega_rotor=throttle * p.vector[P_WMAX],
-                   vanes=(cr * dmax, cp * dmax, cy * dmax))
-    return x, np.array([throttle, cr, cp, cy])
+_RESIDUAL_ROWS = (3, 4, 5, 10, 11, 12)
+#: Pitch guesses (rad) of the solve, in order: level, then nose down (forward flight).
+_PITCH_GUESSES = (0.0, -0.2, -0.4)
+_MAX_NEWTON = 60
+_JAC_STEP = 1e-7
+_MAX_TILT = 1.4  # rad: roll and pitch searched within +-80 deg
 
 
-_RESIDUAL_ROWS = np.r_[3:6, 10:13]
+@njit(cache=True, error_model="numpy", inline="always")
+def euler_quat(roll, pitch, yaw):
+    """Quaternion (w, x, y, z) of ZYX Euler angles (rad), compiled: plant.frames.euler_to_quat
+    term for term (the same rounding), for the compiled trim and linearization."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+@njit(cache=True, error_model="numpy")
+def _state_into(z, yaw, vel_ned, pos_ned, p, x):
+    """``x`` (17,) = the state of the unknowns ``z`` = (throttle, roll, pitch and yaw vane
+    commands, roll, pitch): the attitude (roll, pitch, yaw), the body velocity of the ground
+    velocity ``vel_ned``, the rotor at throttle x omega_max, the vanes at their commands."""
+    qw, qx, qy, qz = euler_quat(z[4], z[5], yaw)
+    nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    r = quat_to_dcm(qw, qx, qy, qz)
+    for i in range(3):
+        x[i] = pos_ned[i]
+        # body velocity: R^T vel_ned
+        x[3 + i] = r[i] * vel_ned[0] + r[3 + i] * vel_ned[1] + r[6 + i] * vel_ned[2]
+    x[6], x[7], x[8], x[9] = qw / nq, qx / nq, qy / nq, qz / nq
+    x[10], x[11], x[12] = 0.0, 0.0, 0.0
+    x[13] = z[0] * p[P_WMAX]
+    for i in range(3):
+        x[14 + i] = z[1 + i] * p[P_DMAX]
+
+
+@njit(cache=True, error_model="numpy")
+def _residual(z, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, f):
+    """``f`` (6,) = the body accelerations (`_RESIDUAL_ROWS`) at the unknowns ``z``; the
+    others are scratch. Returns max |f|."""
+    _state_into(z, yaw, vel_ned, pos_ned, p, x)
+    for i in range(4):
+        u[i] = z[i]
+    evaluate(x, u, wind, p, xdot, diag)
+    worst = 0.0
+    for i in range(6):
+        f[i] = xdot[_RESIDUAL_ROWS[i]]
+        worst = max(worst, abs(f[i]))
+    return worst
+
+
+@njit(cache=True, error_model="numpy")
+def _inside(z):
+    """Whether the unknowns are where a trim may be: throttle in (0, 1), vane commands within
+    their stops (beyond them the servos clip and the residual no longer depends on them: false
+    roots), roll and pitch within +-`_MAX_TILT`."""
+    if not 0.0 < z[0] < 1.0:
+        return False
+    for i in range(1, 4):
+        if not abs(z[i]) < 1.0:
+            return False
+    return abs(z[4]) < _MAX_TILT and abs(z[5]) < _MAX_TILT
+
+
+@njit(cache=True, error_model="numpy")
+def _newton(z, yaw, vel_ned, wind, pos_ned, p, ftol):
+    """Newton's method from ``z`` (updated in place) with a central-difference Jacobian (step
+    `_JAC_STEP`) and a backtracking line search on max |f| that keeps the iterates `_inside`,
+    until max |f| < ``ftol``, no step improves it, or `_MAX_NEWTON` iterations. Returns the
+    final max |f| (``inf`` if not finite)."""
+    x = np.empty(N_STATE)
+    u = np.empty(4)
+    xdot = np.empty(N_STATE)
+    diag = np.empty(N_DIAG)
+    f = np.empty(6)
+    fp = np.empty(6)
+    fm = np.empty(6)
+    jac = np.empty((6, 6))
+    zt = np.empty(6)
+    res = _residual(z, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, f)
+    for _ in range(_MAX_NEWTON):
+        if res < ftol:
+            break
+        for j in range(6):
+            for i in range(6):
+                zt[i] = z[i]
+            zt[j] = z[j] + _JAC_STEP
+            _residual(zt, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, fp)
+            zt[j] = z[j] - _JAC_STEP
+            _residual(zt, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, fm)
+            for i in range(6):
+                jac[i, j] = (fp[i] - fm[i]) / (2.0 * _JAC_STEP)
+        if not np.all(np.isfinite(jac)):
+            break
+        step = np.linalg.solve(jac, f)
+        t = 1.0
+        improved = False
+        for _ls in range(30):
+            for i in range(6):
+                zt[i] = z[i] - t * step[i]
+            t *= 0.5
+            if not _inside(zt):
+                continue
+            r_new = _residual(zt, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, fp)
+            if r_new < res:
+                improved = True
+                break
+        if not improved:
+            break
+        for i in range(6):
+            z[i] = zt[i]
+            f[i] = fp[i]
+        res = r_new
+    if not np.isfinite(res):
+        return np.inf
+    return res
+
+
+@njit(cache=True, error_model="numpy")
+def _solve(yaw, vel_ned, wind, pos_ned, p, tol, guesses, z_out):
+    """The trim's unknowns into ``z_out`` (6,): Newton (`_newton`, to tol / 1000) from
+    throttle 0.55, vanes centred, level roll and each pitch of ``guesses`` in turn until one
+    ends below ``tol``; the best of them otherwise. Returns its max |f|."""
+    best = np.inf
+    z = np.empty(6)
+    for g in range(guesses.size):
+        z[:] = 0.0
+        z[0] = 0.55
+        z[5] = guesses[g]
+        res = _newton(z, yaw, vel_ned, wind, pos_ned, p, tol * 1e-3)
+        if res < best:
+            best = res
+            z_out[:] = z
+        if res < tol:
+            break
+    return best
 
 
 def trim(params: SaucerParams, *, vel_ned=(0.0, 0.0, 0.0), yaw: float = 0.0,
@@ -81,41 +211,19 @@ def trim(params: SaucerParams, *, vel_ned=(0.0, 0.0, 0.0), yaw: float = 0.0,
     TrimError
         If the solver does not reach ``tol`` or the trim needs an input out of its range.
     """
-    wind = np.asarray(wind_ned, dtype=float)
-    pos = (0.0, 0.0, -abs(altitude))
+    wind = np.asarray(wind_ned, dtype=float).copy()
+    vel = np.asarray(vel_ned, dtype=float).copy()
+    pos = np.array([0.0, 0.0, -abs(altitude)])
     pv = params.vector
-
-    def resid(z):
-        x, u = _state_of(z, yaw, vel_ned, pos, params)
-        return derivative(x, u, wind, pv)[_RESIDUAL_ROWS]
-
-    z0 = np.array([0.55, 0.0, 0.0, 0.0, 0.0, 0.0])
-    best = None
-    for guess_pitch in (0.0, -0.2, -0.4):
-        z0[5] = guess_pitch
-        sol = root(resid, z0, method="hybr", options={"xtol": 1e-15, "maxfev": 4000})
-        # polish with Newton steps on a central-difference Jacobian
-        z = sol.x.copy()
-        for _ in range(8):
-            f = resid(z)
-            if np.max(np.abs(f)) < tol * 1e-3:
-                break
-            jac = np.empty((6, 6))
-            for j in range(6):
-                h = 1e-7
-                dz = np.zeros(6)
-                dz[j] = h
-                jac[:, j] = (resid(z + dz) - resid(z - dz)) / (2 * h)
-            z = z - np.linalg.solve(jac, f)
-        res = float(np.max(np.abs(resid(z))))
-        if best is None or res < best[1]:
-            best = (z, res)
-        if res < tol:
-            break
-    z, res = best
-    x, u = _state_of(z, yaw, vel_ned, pos, params)
-    full = float(np.max(np.abs(derivative(x, u, wind, pv)[3:N_STATE])))
-    if full >= tol:
+    z = np.full(6, np.nan)
+    _solve(float(yaw), vel, wind, pos, pv, float(tol), np.array(_PITCH_GUESSES), z)
+    x = np.empty(N_STATE)
+    _state_into(z, float(yaw), vel, pos, pv, x)
+    u = z[:4].copy()
+    xdot = np.empty(N_STATE)
+    evaluate(x, u, wind, pv, xdot, np.empty(N_DIAG))
+    full = float(np.max(np.abs(xdot[3:N_STATE])))
+    if not full < tol:
         raise TrimError(f"trim residual {full:.3e} above tolerance {tol:.1e} "
                         f"at vel_ned={tuple(vel_ned)}")
     if not 0.0 < u[0] < 1.0 or np.any(np.abs(u[1:]) >= 1.0):

@@ -1,18 +1,76 @@
-"""Linearization accuracy: the Richardson Jacobian against plain central differences."""
+"""Linearization and trim: the compiled Jacobians against finite differences of the plant's
+derivative formed in Python, the Richardson step against plain central differences, and the
+compiled Newton trim against scipy's root finder on the same residual."""
 
 import numpy as np
 import pytest
+from scipy.optimize import root
 
+from plant.frames import dcm, euler_rates, euler_to_quat
 from plant.linearize import euler_derivative, jacobian, linearize, linearize_euler, to_euler_state
 from plant.params import load_params
-from plant.trim import trim
+from plant.state import N_STATE, make_state
+from plant.trim import euler_quat, trim
 from plant.vehicle import derivative
 
 PARAMS = load_params()
+VERTEX = PARAMS.perturbed(inertia=1.2, mass=1.1, vane_effectiveness=1.15)
 
 
 def _rel(a, b):
     return np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300)
+
+
+def _python_euler_derivative(xe, u, wind, pv):
+    """The Euler-coordinate derivative written in Python from the plant's derivative and
+    plant.frames (eq. 8): the reference for the compiled one."""
+    x = np.concatenate([xe[0:6], euler_to_quat(*xe[6:9]), xe[9:]])
+    xd = derivative(x, u, wind, pv)
+    return np.concatenate([xd[0:6], euler_rates(xe[6:9], xe[9:12]), xd[10:N_STATE]])
+
+
+CONDITIONS = [
+    (PARAMS, {}),
+    (PARAMS, {"vel_ned": (8.0, 0.0, 0.0)}),
+    (PARAMS, {"vel_ned": (2.0, -3.0, 0.5), "yaw": 0.7, "wind_ned": (1.0, 2.0, 0.0)}),
+    (VERTEX, {"altitude": 3.0}),
+]
+
+
+@pytest.mark.parametrize("params,kw", CONDITIONS)
+def test_compiled_jacobians_equal_python_finite_differences(params, kw):
+    """One compiled call against `jacobian` (Python, a call per evaluation) on the derivative
+    built in Python: the same steps, so equal to rounding (held to 1e-9 relative)."""
+    tr = trim(params, **kw)
+    pv = params.vector
+    lm = linearize_euler(params, tr.x, tr.u, tr.wind_ned)
+    xe0 = to_euler_state(tr.x)
+    ref = (jacobian(lambda z: _python_euler_derivative(z, tr.u, tr.wind_ned, pv), xe0),
+           jacobian(lambda u: _python_euler_derivative(xe0, u, tr.wind_ned, pv), tr.u),
+           jacobian(lambda w: _python_euler_derivative(xe0, tr.u, w, pv), tr.wind_ned))
+    for mat, want in zip((lm.A, lm.B, lm.E), ref, strict=True):
+        assert mat.shape == want.shape
+        assert _rel(mat, want) < 1e-9
+    lq = linearize(params, tr.x, tr.u, tr.wind_ned)
+    ref_q = (jacobian(lambda x: derivative(x, tr.u, tr.wind_ned, pv), tr.x),
+             jacobian(lambda u: derivative(tr.x, u, tr.wind_ned, pv), tr.u),
+             jacobian(lambda w: derivative(tr.x, tr.u, w, pv), tr.wind_ned))
+    for mat, want in zip((lq.A, lq.B, lq.E), ref_q, strict=True):
+        assert mat.shape == want.shape
+        assert _rel(mat, want) < 1e-9
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        xe = xe0 + rng.normal(scale=0.1, size=xe0.size)
+        u = tr.u + rng.normal(scale=0.05, size=4)
+        w = tr.wind_ned + rng.normal(scale=1.0, size=3)
+        assert np.allclose(euler_derivative(xe, u, w, pv), _python_euler_derivative(xe, u, w, pv),
+                           rtol=1e-12, atol=1e-12)
+
+
+def test_compiled_euler_quaternion_is_plant_frames_one():
+    rng = np.random.default_rng(5)
+    for e in rng.uniform(-3.0, 3.0, size=(50, 3)):
+        assert np.array_equal(np.array(euler_quat(*e)), euler_to_quat(*e))
 
 
 @pytest.mark.parametrize("speed", [0.0, 8.0])
@@ -42,8 +100,46 @@ def test_euler_model_predicts_small_perturbation_response():
     rng = np.random.default_rng(0)
     dx = rng.normal(scale=1e-4, size=xe0.size)
     du = rng.normal(scale=1e-4, size=4)
-    exact = euler_derivative(xe0 + dx, tr.u + du, tr.wind_ned, PARAMS.vector)
+    exact = _python_euler_derivative(xe0 + dx, tr.u + du, tr.wind_ned, PARAMS.vector)
     lin = lm.A @ dx + lm.B @ du
     assert np.max(np.abs(exact - lin)) < 1e-6
     # hover is open-loop unstable (ducted fans are): some eigenvalue with positive real part
     assert np.max(np.linalg.eigvals(lm.A).real) > 0 or np.any(np.abs(lm.A[9:12, 3:6]) > 0)
+
+
+def _scipy_trim(params, vel_ned=(0.0, 0.0, 0.0), yaw=0.0, wind_ned=(0.0, 0.0, 0.0),
+                altitude=10.0):
+    """The trim's unknowns by scipy's hybrid Powell method on the residual written in Python
+    (the body accelerations of the plant's derivative): the reference of the compiled Newton."""
+    pv = params.vector
+    dmax = params["vanes.max_deflection"]
+    wmax = params["rotor.omega_max"]
+
+    def state(z):
+        q = euler_to_quat(z[4], z[5], yaw)
+        return make_state(pos_ned=(0.0, 0.0, -altitude), vel_body=dcm(q).T @ np.asarray(vel_ned),
+                          quat=q, omega_rotor=z[0] * wmax, vanes=np.asarray(z[1:4]) * dmax)
+
+    def resid(z):
+        return derivative(state(z), z[:4], np.asarray(wind_ned, float), pv)[np.r_[3:6, 10:13]]
+
+    for pitch in (0.0, -0.2, -0.4):
+        sol = root(resid, np.array([0.55, 0.0, 0.0, 0.0, 0.0, pitch]), method="hybr",
+                   options={"xtol": 1e-15, "maxfev": 4000})
+        if np.max(np.abs(resid(sol.x))) < 1e-9:
+            return sol.x
+    raise AssertionError("scipy found no trim")
+
+
+@pytest.mark.parametrize("params,kw", CONDITIONS + [
+    (VERTEX, {"vel_ned": (11.11, 0.0, 0.0)}),  # 40 km/h: the level guess has a false root
+    (PARAMS.perturbed(inertia=0.8, mass=0.9, vane_effectiveness=0.85),
+     {"vel_ned": (-4.0, 3.0, 0.0), "yaw": 0.3}),
+])
+def test_trim_equals_scipy_root_on_the_same_residual(params, kw):
+    tr = trim(params, **kw)
+    z = _scipy_trim(params, **kw)
+    assert tr.residual < 1e-9
+    assert np.allclose(tr.u, z[:4], rtol=0, atol=1e-10)
+    assert np.allclose([tr.roll, tr.pitch], z[4:], rtol=0, atol=1e-10)
+    assert 0.0 < tr.u[0] < 1.0 and np.all(np.abs(tr.u[1:]) < 1.0)
