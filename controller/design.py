@@ -213,7 +213,8 @@ def design_attitude(params: SaucerParams, weights: DesignWeights | None = None,
     lyapunov : {"common", "vertex"}
         Lyapunov form of both solves (controller.synthesis); default `DEFAULT_LYAPUNOV`.
     check_box : bool
-        Check the result on the box beyond the LMIs (`box_check`; about 35 linearizations).
+        Check the result on the box beyond the LMIs (`box_check`: 26 more trims and
+        linearizations, the vertices' and the nominal model reused).
     compare : bool
         Also run the other Lyapunov form (stored in ``other``, not checked on the box).
     grid_per_axis, n_random, seed
@@ -256,7 +257,12 @@ def design_attitude(params: SaucerParams, weights: DesignWeights | None = None,
     phys = [step_gust_response(v, mixed.K, params) for v in verts]
     corners = dict(zip(product(w.inertia_range, w.mass_range, w.vane_range), verts,
                        strict=True)) if robust else {}
-    box = box_check(params, w, mixed.K, grid_per_axis, n_random, seed, corners) if (
+    # the loop figures of the vertices, computed once for the report and the box check
+    loops = {c: {"full_max_real": f, **ph}
+             for c, f, ph in zip(corners, full, phys, strict=True)} if robust else {}
+    # the nominal vehicle is the box's centre (factors 1: the same parameters, bit for bit)
+    corners.setdefault((1.0, 1.0, 1.0), nominal)
+    box = box_check(params, w, mixed.K, grid_per_axis, n_random, seed, corners, loops) if (
         check_box and robust) else None
     t_end = time.perf_counter()
     d = AttitudeDesign(mixed.K, mixed, hinf, ric, nominal, verts, w, gamma, full,
@@ -336,14 +342,17 @@ def step_gust_response(m: DesignModel, K: np.ndarray, params: SaucerParams,
 
 def box_check(params: SaucerParams, w: DesignWeights, K: np.ndarray, grid_per_axis: int = 3,
               n_random: int = 8, seed: int = 1,
-              models: dict[tuple[float, float, float], DesignModel] | None = None) -> BoxCheck:
+              models: dict[tuple[float, float, float], DesignModel] | None = None,
+              loops: dict[tuple[float, float, float], dict] | None = None) -> BoxCheck:
     """The design on the box beyond the LMIs: at every point of a grid (`grid_per_axis` values
     of inertia, mass and vane effectiveness factors, the corners included) and at `n_random`
     seeded uniform interior points, the plant is re-trimmed and re-linearized, and the true
     H-infinity and H2 norms of the design model's channels, the largest real part of the full
     loop and the step-gust response are computed with the gain K.  `models` are design models
     already built at some points (keyed by their inertia, mass and vane factors: the vertices),
-    used instead of trimming and linearizing there again.
+    used instead of trimming and linearizing there again; `loops` the full-loop figures
+    already computed with K at some of those points (``full_max_real`` and the
+    `step_gust_response` entries, same keys), used instead of computing them again.
 
     Raises
     ------
@@ -371,11 +380,12 @@ def box_check(params: SaucerParams, w: DesignWeights, K: np.ndarray, grid_per_ax
                              w.altitude_m)
         g = generalized_plant(m, w)
         acl = g["A"] + g["B2"] @ K
+        loop = (loops or {}).get((fi, fm, fv))
+        if loop is None:
+            loop = {"full_max_real": full_loop_max_real(m, K), **step_gust_response(m, K, params)}
         out.append({"kind": kind, "inertia": fi, "mass": fm, "vane": fv,
                     "hinf": hinf_norm(acl, g["Bw_inf"], g["Cz_inf"] + g["Dzu_inf"] @ K),
-                    "h2": h2_norm(acl, g["Bw_h2"], g["Cz_h2"] + g["Dzu_h2"] @ K),
-                    "full_max_real": full_loop_max_real(m, K),
-                    **step_gust_response(m, K, params)})
+                    "h2": h2_norm(acl, g["Bw_h2"], g["Cz_h2"] + g["Dzu_h2"] @ K), **loop})
 
     def worst(key: str, kind: str | None = None) -> float:
         vals = [p[key] for p in out if kind is None or p["kind"] == kind]
