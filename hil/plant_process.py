@@ -23,7 +23,12 @@ Two pacings:
 * lockstep (default): one sensor period per actuator reply; the simulated clock is the only
   clock while the vehicle is armed. Until the first lockstep reply (PX4 waits for sensors at
   boot), while the flight controller is away, and while it is disarmed (pre-flight: a ground
-  station arms and commands in wall time), sensors go out at real-time pace.
+  station arms and commands in wall time), sensors go out at real-time pace; once a flight
+  controller has answered in lockstep, each of those periods too flies the answer to its own
+  sample (waited for), so that the step it arms in flies its command. A sample is sent again
+  (the same frames, never sampled twice) after ``ANSWER_WAIT_S`` on a link that may lose it,
+  and on TCP to a new client only. With ``--commands`` the run is lockstep from its first
+  sample (each sample alone reaches the flight controller: ``tests/test_parity.py``).
 * ``--realtime``: paced to the wall clock, never blocking on the flight controller; holds the
   last command, and cuts to a failsafe (throttle idle, vanes centred, logged) when commands
   stop for ``--failsafe-timeout`` s, resuming when they return. Reports step jitter and the
@@ -85,6 +90,7 @@ LOG_COLUMNS = ("t", "pn", "pe", "pd", "u", "v", "w", "qw", "qx", "qy", "qz", "p"
 DEFAULT_LINK = "tcpin:127.0.0.1:4560"
 SPIN_S = 0.0003  # realtime: busy-wait at least this long before each period (7 % of a core)
 MAX_SPIN_S = 0.002  # ... and at most this (half a core); bounded, so allowed under SCHED_FIFO
+ANSWER_WAIT_S = 0.1  # lockstep: how long a sample waits for its answer before it is sent again
 
 
 def heartbeat_message() -> mavlink2.MAVLink_heartbeat_message:
@@ -218,6 +224,7 @@ class PlantServer:
         self._hb_next = 0.0
         self._stop = False
         self._sent_wall = 0.0
+        self._frames: list = []  # the last period's (codec, fields), for a resend
         self.lockstep_spin_s = lockstep_spin_s()
         self._warm_up(Simulator(self.params, x0.copy(), wind=scenario.make_wind(),
                                 dt=1.0 / PHYSICS_HZ), SensorSuite(cfg, home, seed=0))
@@ -255,7 +262,23 @@ class PlantServer:
         self.link.cork()
         if self._commands:
             self._send_commands()
-        self._period(self.sim, self.sensors, self.link.send_fields, self._sensors_sent)
+        frames = self._frames = []
+        send_fields = self.link.send_fields
+
+        def send(codec, fields) -> None:
+            frames.append((codec, fields))
+            send_fields(codec, fields)
+
+        self._period(self.sim, self.sensors, send, self._sensors_sent)
+
+    def resend_sensors(self) -> None:
+        """The period's messages again, the same frames (a lost frame must not stall the
+        lockstep; sampling again would draw the sensors' noise twice)."""
+        self.link.cork()
+        for codec, fields in self._frames:
+            self.link.send_fields(codec, fields)
+        self.link.flush()
+        self._sent_wall = time.perf_counter()
 
     def _send_commands(self) -> None:
         """The scenario's flight commands due in this control step ([t, t + 1/SENSOR_HZ), as
@@ -318,6 +341,26 @@ class PlantServer:
                     self.stats.latency_us.append((time.perf_counter() - self._sent_wall) * 1e6)
         return answered
 
+    def _wait_for_answer(self, spin_s: float = 0.0) -> bool:
+        """Wait for the flight controller's answer to the sample just sent, sending the same
+        frames again every ``ANSWER_WAIT_S`` on a link that may lose them, and on TCP to a new
+        client only (to the same one a second copy would be a second sample); False if it
+        disconnected (or the run stops)."""
+        waited = time.perf_counter()
+        lossy = not self.link.kind.startswith("tcp")
+        connects = self.link.connects
+        while not self._stop:
+            if self._take(self.link.poll(0.1, spin_s=spin_s)):
+                return True
+            if not self.link.connected:
+                return False
+            if (self.link.connects != connects
+                    or (lossy and time.perf_counter() - waited > ANSWER_WAIT_S)):
+                connects = self.link.connects
+                self.resend_sensors()
+                waited = time.perf_counter()
+        return False
+
     def _event(self, what: str, why: str) -> None:
         ev = {"event": what, "reason": why, "sim_time_s": round(self.sim.t, 4),
               "wall_time": time.time()}
@@ -366,6 +409,11 @@ class PlantServer:
         period = 1.0 / SENSOR_HZ
         if self._commands:
             self._wait_for_flight_controller()
+        if self._commands and not self.realtime:
+            # a scenario flown by its own commands is flown in lockstep from its first sample
+            # (each period flies the answer to its own sample; before the first answer a
+            # flight controller's batch would take several samples, and a fix, at once)
+            self._got_lockstep = True
         t_wall0 = time.perf_counter()
         next_t = t_wall0
         while not self._stop and (duration is None or self.sim.t < duration - 1e-9):
@@ -397,15 +445,11 @@ class PlantServer:
                 self.send_sensors()
                 answered = self._take(self.link.poll(0.0))
                 if not answered and not self.realtime and self._got_lockstep:
-                    # a lockstep flight controller answers each sample at once: the period
-                    # flies that answer (so the step it arms and takes off in flies its
-                    # command, as offline), waited for until the next period at most
-                    wait_end = next_t - self.stats.wake.margin_s
-                    while not answered and self.link.connected:
-                        left = wait_end - time.perf_counter()
-                        if left <= 0.0:
-                            break
-                        answered = self._take(self.link.poll(left))
+                    # a lockstep flight controller answers each sample: the period flies that
+                    # answer, waited for as in lockstep (so the step it arms and takes off in
+                    # flies its command, as the offline loop does; a late period is caught up
+                    # by the pacing)
+                    answered = self._wait_for_answer()
                 self._check_failsafe()
                 if not self.realtime and self._got_lockstep and not self.link.connected:
                     self._got_lockstep = False
@@ -414,18 +458,11 @@ class PlantServer:
             else:
                 t_cycle = time.perf_counter()
                 self.send_sensors()
-                waited = time.perf_counter()
-                while not self._stop:
-                    if self._take(self.link.poll(0.1, spin_s=self.lockstep_spin_s)):
-                        self.stats.lockstep_replies += 1
-                        break
-                    if not self.link.connected:
-                        self._got_lockstep = False
-                        self._event("lockstep paused", "flight controller disconnected")
-                        break
-                    if time.perf_counter() - waited > 0.1:
-                        self.send_sensors()  # a lost frame must not stall the lockstep
-                        waited = time.perf_counter()
+                if self._wait_for_answer(self.lockstep_spin_s):
+                    self.stats.lockstep_replies += 1
+                elif not self.link.connected:
+                    self._got_lockstep = False
+                    self._event("lockstep paused", "flight controller disconnected")
                 if self._got_lockstep:
                     self.advance()
                     self.stats.lockstep_steps += 1
