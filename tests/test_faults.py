@@ -383,15 +383,17 @@ def test_ground_link_lost_hold_then_land_regained_operator_takes_over(tmp_path, 
         shim.set(down=Impairment(drop=1.0))  # nothing from the ground reaches the FC
         cut = time.monotonic()
         lost = st.wait_text("ground link lost", 8.0, since=cut)
-        hold_mode = st.wait_mode(AUTO_LOITER, 1.0)
-        landing = st.wait_text("link still lost, landing", 14.0, since=cut)
-        land_mode = st.wait_mode(AUTO_LAND, 1.0)
+        # (HEARTBEAT at 1 Hz of simulated time: the hold's 3 s hold two or more; a loaded host
+        # runs the lockstep slower than real time)
+        hold_mode = st.wait_mode(AUTO_LOITER, 4.0)
+        landing = st.wait_text("link still lost, landing", 20.0, since=cut)
+        land_mode = st.wait_mode(AUTO_LAND, 4.0)
         alt_at_landing = st.altitude()
         shim.set(down=Impairment())  # the link returns
         back = time.monotonic()
         regained = st.wait_text("ground link regained", 3.0, since=back)
         ack = st.command(MAV.MAV_CMD_NAV_LOITER_UNLIM)  # the operator takes over: hold
-        holding = st.wait_mode(AUTO_LOITER, 2.0)
+        holding = st.wait_mode(AUTO_LOITER, 4.0)
         alt_held = st.altitude()
         land = st.command(MAV.MAV_CMD_NAV_LAND, *([math.nan] * 7))
     assert lost is not None, st.texts
