@@ -1,8 +1,11 @@
 """``hil-demo``: the whole system on 127.0.0.1 in one command.
 
-Starts ``hil-plant`` (realtime by default, the paper's gust at 20 s and inertia +20 %),
-``hil-fc`` and the monitoring station ``hil-gcs monitor``; commands the take-off to 3 m with
-``hil-gcs takeoff`` (MAVSDK), hovers through the gust, lands with ``hil-gcs land``; stops every
+Starts ``hil-plant`` (realtime by default; the scenario ``takeoff``: the paper's gust at 20 s
+and inertia +20 %, landing at 32 s), ``hil-fc`` and the monitoring station ``hil-gcs monitor``;
+commands the take-off to the scenario's altitude with ``hil-gcs takeoff`` (MAVSDK), hovers
+through the gust, and lands at the scenario's ``control.land_at``: hil-plant sends that landing
+to hil-fc at its control step (``hil-plant --commands land``: the scenario's own event, as the
+offline loop flies it). Stops every
 process it started (also on Ctrl-C or when one of them fails) and writes the run's report:
 ``flight.tlog``, ``flight.rrd``, plots, ``timeseries.csv`` and ``summary.json`` in
 ``runs/<timestamp>/`` (or ``--out``).
@@ -102,9 +105,12 @@ def check_inputs(a) -> str | None:
                                                                       "--scenario")):
         return problem
     try:
-        load_scenario(a.scenario)
+        scenario = load_scenario(a.scenario)
     except (ScenarioError, OSError, ValueError) as exc:
         return f"--scenario: {exc}"
+    if scenario.land_at is None:
+        return (f"--scenario: {a.scenario} has no control.land_at (the demo lands there); "
+                "use --scenario takeoff or a scenario file with land_at")
     gains = Path(a.gains)
     if not gains.exists():
         return output_file_problem(gains, "--gains (designed now)")
@@ -122,11 +128,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="run folder (default runs/<timestamp>)")
     ap.add_argument("--lockstep", action="store_true",
                     help="fly in lockstep, as fast as the machine allows (default realtime)")
-    ap.add_argument("--scenario", default="paper", help="plant scenario (default paper)")
-    ap.add_argument("--alt", type=positive_float, default=3.0,
-                    help="take-off altitude (m, default 3)")
-    ap.add_argument("--land-at", type=positive_float, default=32.0,
-                    help="simulated time (s) at which to land (default 32)")
+    ap.add_argument("--scenario", default="takeoff",
+                    help="scenario, with a control.land_at (default takeoff)")
+    ap.add_argument("--alt", type=positive_float,
+                    help="take-off altitude (m, default the scenario's)")
     ap.add_argument("--gains", default="saucer_gains.json",
                     help="gains file (designed first if missing)")
     ap.add_argument("--truth", action="store_true",
@@ -139,6 +144,13 @@ def main(argv: list[str] | None = None) -> int:
     problem = check_inputs(a) or output_folder_problem(out, "--out")
     if problem:
         return fail("hil-demo", problem)
+    from plant.scenario import load_scenario
+
+    scenario = load_scenario(a.scenario)
+    a.land_at = scenario.land_at
+    a.gust_time = scenario.gust_time if scenario.gust_time is not None else 20.0
+    if a.alt is None:
+        a.alt = scenario.altitude
     gains = Path(a.gains)
     if not gains.exists():
         print(f"hil-demo: designing the controller first -> {gains}", flush=True)
@@ -163,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     result = 1
     try:
         plant_args = ["hil-plant", "--link", f"tcpin:127.0.0.1:{sim_port}", "--scenario",
-                      a.scenario, "--stats", str(out / "plant_stats.json")]
+                      a.scenario, "--stats", str(out / "plant_stats.json"),
+                      "--commands", "land"]  # the scenario's landing, at its control step
         if not a.lockstep:
             plant_args.append("--realtime")
         procs.start("plant", plant_args)
@@ -175,10 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         fc_args = ["hil-fc", "--sim", f"tcp:127.0.0.1:{sim_port}",
                    "--gcs", f"udpout:127.0.0.1:{gcs_port}",
                    "--gcs", f"udpout:127.0.0.1:{api_port}",
-                   "--gcs", f"udpout:127.0.0.1:{watch_port}",
-                   # the landing at the control step of --land-at (the station's land command
-                   # below, started then, reached the FC seconds late: 36.1 s for 32)
-                   "--land-at", str(a.land_at)]
+                   "--gcs", f"udpout:127.0.0.1:{watch_port}"]
         if a.truth:
             fc_args.append("--truth")
         procs.start("fc", fc_args)
@@ -221,9 +231,7 @@ def main(argv: list[str] | None = None) -> int:
                     "flying" if armed_seen else "waiting for take-off")
                 print(f"  t = {sim_t:5.1f} s   altitude {alt:5.2f} m   {phase}", flush=True)
             if not landing and armed_seen and sim_t >= a.land_at:
-                procs.start("land", ["hil-gcs", "land", "--connect",
-                                     f"udpin://127.0.0.1:{api_port}", "--timeout", "60"])
-                landing = True
+                landing = True  # hil-plant sent the scenario's land command at land_at
             if landed:
                 break
         if stopping["flag"]:
@@ -251,13 +259,14 @@ def _report(out: Path, a) -> int:
     from plant.atomic_io import write_json_atomic
 
     tlog = out / "flight.tlog"
-    summary = make_report(tlog, out, gust_time=20.0)
+    summary = make_report(tlog, out, gust_time=a.gust_time)
     # the paper's figures score the hover through the gust: from 8 s before the gust (the
     # take-off, with the rotor's spin-up reaction on the yaw vanes, is over) to the land command
     s = load_series(tlog)
-    keep = (s.t >= 12.0) & (s.t < a.land_at)
+    keep = (s.t >= a.gust_time - 8.0) & (s.t < a.land_at)
     hover = attitude_summary(s.t[keep], s.roll[keep], s.pitch[keep], s.yaw[keep],
-                             gust_time=20.0, actuators=s.actuators[keep], **setpoints_of(s))
+                             gust_time=a.gust_time, actuators=s.actuators[keep],
+                             **setpoints_of(s))
     summary["hover"] = hover
     summary["demo"] = {"mode": "lockstep" if a.lockstep else "realtime",
                        "scenario": a.scenario, "land_at_s": a.land_at, "takeoff_alt_m": a.alt}
