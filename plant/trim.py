@@ -5,10 +5,10 @@ a tilt of at most 30 deg). Unknowns: throttle, the three vane commands, roll and
 heading, the ground velocity and the wind are given. The residual is the full state derivative
 except the position rates, and a trim is accepted only below ``tol`` (default 1e-9).
 
-The solve is one compiled call (`_solve`): Newton's method on the six residuals (the body
-accelerations u', v', w', p', q', r' of plant.vehicle's compiled `evaluate`) with a
-central-difference Jacobian and a backtracking line search, from level attitude and then two
-nose-down pitch guesses.
+The six residuals (the body accelerations u', v', w', p', q', r' of plant.vehicle's compiled
+`evaluate`) are one compiled call (`_residual`), equal bit for bit to the same residual formed
+in Python; scipy's hybrid Powell method solves them from level attitude and then two nose-down
+pitch guesses, and Newton steps on a central-difference Jacobian polish the root.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from scipy.optimize import root
 
 from plant.frames import euler_to_quat, quat_to_dcm
 from plant.params import P_DMAX, P_WMAX, SaucerParams
@@ -56,9 +57,7 @@ class Trim:
 _RESIDUAL_ROWS = (3, 4, 5, 10, 11, 12)
 #: Pitch guesses (rad) of the solve, in order: level, then nose down (forward flight).
 _PITCH_GUESSES = (0.0, -0.2, -0.4)
-_MAX_NEWTON = 60
-_JAC_STEP = 1e-7
-_MAX_TILT = 1.4  # rad: roll and pitch searched within +-80 deg
+_JAC_STEP = 1e-7  # polishing Newton steps: central-difference step of the unknowns
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -106,93 +105,6 @@ def _residual(z, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, f):
     return worst
 
 
-@njit(cache=True, error_model="numpy")
-def _inside(z):
-    """Whether the unknowns are where a trim may be: throttle in (0, 1), vane commands within
-    their stops (beyond them the servos clip and the residual no longer depends on them: false
-    roots), roll and pitch within +-`_MAX_TILT`."""
-    if not 0.0 < z[0] < 1.0:
-        return False
-    for i in range(1, 4):
-        if not abs(z[i]) < 1.0:
-            return False
-    return abs(z[4]) < _MAX_TILT and abs(z[5]) < _MAX_TILT
-
-
-@njit(cache=True, error_model="numpy")
-def _newton(z, yaw, vel_ned, wind, pos_ned, p, ftol):
-    """Newton's method from ``z`` (updated in place) with a central-difference Jacobian (step
-    `_JAC_STEP`) and a backtracking line search on max |f| that keeps the iterates `_inside`,
-    until max |f| < ``ftol``, no step improves it, or `_MAX_NEWTON` iterations. Returns the
-    final max |f| (``inf`` if not finite)."""
-    x = np.empty(N_STATE)
-    u = np.empty(4)
-    xdot = np.empty(N_STATE)
-    diag = np.empty(N_DIAG)
-    f = np.empty(6)
-    fp = np.empty(6)
-    fm = np.empty(6)
-    jac = np.empty((6, 6))
-    zt = np.empty(6)
-    res = _residual(z, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, f)
-    for _ in range(_MAX_NEWTON):
-        if res < ftol:
-            break
-        for j in range(6):
-            for i in range(6):
-                zt[i] = z[i]
-            zt[j] = z[j] + _JAC_STEP
-            _residual(zt, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, fp)
-            zt[j] = z[j] - _JAC_STEP
-            _residual(zt, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, fm)
-            for i in range(6):
-                jac[i, j] = (fp[i] - fm[i]) / (2.0 * _JAC_STEP)
-        if not np.all(np.isfinite(jac)):
-            break
-        step = np.linalg.solve(jac, f)
-        t = 1.0
-        improved = False
-        for _ls in range(30):
-            for i in range(6):
-                zt[i] = z[i] - t * step[i]
-            t *= 0.5
-            if not _inside(zt):
-                continue
-            r_new = _residual(zt, yaw, vel_ned, wind, pos_ned, p, x, u, xdot, diag, fp)
-            if r_new < res:
-                improved = True
-                break
-        if not improved:
-            break
-        for i in range(6):
-            z[i] = zt[i]
-            f[i] = fp[i]
-        res = r_new
-    if not np.isfinite(res):
-        return np.inf
-    return res
-
-
-@njit(cache=True, error_model="numpy")
-def _solve(yaw, vel_ned, wind, pos_ned, p, tol, guesses, z_out):
-    """The trim's unknowns into ``z_out`` (6,): Newton (`_newton`, to tol / 1000) from
-    throttle 0.55, vanes centred, level roll and each pitch of ``guesses`` in turn until one
-    ends below ``tol``; the best of them otherwise. Returns its max |f|."""
-    best = np.inf
-    z = np.empty(6)
-    for g in range(guesses.size):
-        z[:] = 0.0
-        z[0] = 0.55
-        z[5] = guesses[g]
-        res = _newton(z, yaw, vel_ned, wind, pos_ned, p, tol * 1e-3)
-        if res < best:
-            best = res
-            z_out[:] = z
-        if res < tol:
-            break
-    return best
-
-
 def trim(params: SaucerParams, *, vel_ned=(0.0, 0.0, 0.0), yaw: float = 0.0,
          wind_ned=(0.0, 0.0, 0.0), altitude: float = 10.0, tol: float = 1e-9) -> Trim:
     """Trim the vehicle in steady flight at ``vel_ned`` (m/s) and heading ``yaw`` (rad).
@@ -215,8 +127,37 @@ def trim(params: SaucerParams, *, vel_ned=(0.0, 0.0, 0.0), yaw: float = 0.0,
     vel = np.asarray(vel_ned, dtype=float).copy()
     pos = np.array([0.0, 0.0, -abs(altitude)])
     pv = params.vector
-    z = np.full(6, np.nan)
-    _solve(float(yaw), vel, wind, pos, pv, float(tol), np.array(_PITCH_GUESSES), z)
+    yaw_f = float(yaw)
+    x, u, xdot, diag, f = (np.empty(N_STATE), np.empty(4), np.empty(N_STATE),
+                           np.empty(N_DIAG), np.empty(6))
+
+    def resid(z):
+        _residual(np.asarray(z, dtype=float), yaw_f, vel, wind, pos, pv, x, u, xdot, diag, f)
+        return f.copy()
+
+    z0 = np.array([0.55, 0.0, 0.0, 0.0, 0.0, 0.0])
+    best = None
+    for guess_pitch in _PITCH_GUESSES:
+        z0[5] = guess_pitch
+        sol = root(resid, z0, method="hybr", options={"xtol": 1e-15, "maxfev": 4000})
+        # polish with Newton steps on a central-difference Jacobian
+        z = sol.x.copy()
+        for _ in range(8):
+            fz = resid(z)
+            if np.max(np.abs(fz)) < tol * 1e-3:
+                break
+            jac = np.empty((6, 6))
+            for j in range(6):
+                dz = np.zeros(6)
+                dz[j] = _JAC_STEP
+                jac[:, j] = (resid(z + dz) - resid(z - dz)) / (2 * _JAC_STEP)
+            z = z - np.linalg.solve(jac, fz)
+        res = float(np.max(np.abs(resid(z))))
+        if best is None or res < best[1]:
+            best = (z, res)
+        if res < tol:
+            break
+    z = best[0]
     x = np.empty(N_STATE)
     _state_into(z, float(yaw), vel, pos, pv, x)
     u = z[:4].copy()

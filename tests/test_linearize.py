@@ -1,6 +1,7 @@
 """Linearization and trim: the compiled Jacobians against finite differences of the plant's
-derivative formed in Python, the Richardson step against plain central differences, and the
-compiled Newton trim against scipy's root finder on the same residual."""
+derivative formed in Python, the Richardson step against plain central differences, the trim's
+compiled residual against the same residual formed in Python, and the trim against scipy's
+root finder on that Python residual."""
 
 import numpy as np
 import pytest
@@ -10,8 +11,8 @@ from plant.frames import dcm, euler_rates, euler_to_quat
 from plant.linearize import euler_derivative, jacobian, linearize, linearize_euler, to_euler_state
 from plant.params import load_params
 from plant.state import N_STATE, make_state
-from plant.trim import euler_quat, trim
-from plant.vehicle import derivative
+from plant.trim import _RESIDUAL_ROWS, _residual, euler_quat, trim
+from plant.vehicle import N_DIAG, derivative
 
 PARAMS = load_params()
 VERTEX = PARAMS.perturbed(inertia=1.2, mass=1.1, vane_effectiveness=1.15)
@@ -107,21 +108,41 @@ def test_euler_model_predicts_small_perturbation_response():
     assert np.max(np.linalg.eigvals(lm.A).real) > 0 or np.any(np.abs(lm.A[9:12, 3:6]) > 0)
 
 
+def _python_residual(params, z, vel_ned=(0.0, 0.0, 0.0), yaw=0.0, wind_ned=(0.0, 0.0, 0.0),
+                     altitude=10.0):
+    """The trim's residual written in Python: the state of the unknowns z (throttle, vane
+    commands, roll, pitch) by plant.state.make_state, its body accelerations."""
+    q = euler_to_quat(z[4], z[5], yaw)
+    x = make_state(pos_ned=(0.0, 0.0, -altitude), vel_body=dcm(q).T @ np.asarray(vel_ned),
+                   quat=q, omega_rotor=z[0] * params["rotor.omega_max"],
+                   vanes=np.asarray(z[1:4]) * params["vanes.max_deflection"])
+    return derivative(x, z[:4], np.asarray(wind_ned, float), params.vector)[list(_RESIDUAL_ROWS)]
+
+
+def test_compiled_trim_residual_equals_python_one_bit_for_bit():
+    """So that the trim is the one scipy finds on the Python residual, to the last bit (the
+    estimator's reference runs start from a trim)."""
+    rng = np.random.default_rng(6)
+    scratch = (np.empty(N_STATE), np.empty(4), np.empty(N_STATE), np.empty(N_DIAG))
+    f = np.empty(6)
+    for k in range(300):
+        z = np.r_[rng.uniform(0.3, 0.8), rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.6, 0.6, 2)]
+        kw = {"vel_ned": tuple(rng.normal(size=3) * 4), "yaw": rng.uniform(-3, 3),
+              "wind_ned": tuple(rng.normal(size=3))} if k % 2 else {}
+        params = VERTEX if k % 3 == 0 else PARAMS
+        _residual(z, float(kw.get("yaw", 0.0)), np.array(kw.get("vel_ned", (0.0, 0.0, 0.0))),
+                  np.array(kw.get("wind_ned", (0.0, 0.0, 0.0))), np.array([0.0, 0.0, -10.0]),
+                  params.vector, *scratch, f)
+        assert np.array_equal(f, _python_residual(params, z, **kw))
+
+
 def _scipy_trim(params, vel_ned=(0.0, 0.0, 0.0), yaw=0.0, wind_ned=(0.0, 0.0, 0.0),
                 altitude=10.0):
     """The trim's unknowns by scipy's hybrid Powell method on the residual written in Python
-    (the body accelerations of the plant's derivative): the reference of the compiled Newton."""
-    pv = params.vector
-    dmax = params["vanes.max_deflection"]
-    wmax = params["rotor.omega_max"]
-
-    def state(z):
-        q = euler_to_quat(z[4], z[5], yaw)
-        return make_state(pos_ned=(0.0, 0.0, -altitude), vel_body=dcm(q).T @ np.asarray(vel_ned),
-                          quat=q, omega_rotor=z[0] * wmax, vanes=np.asarray(z[1:4]) * dmax)
+    (the body accelerations of the plant's derivative)."""
 
     def resid(z):
-        return derivative(state(z), z[:4], np.asarray(wind_ned, float), pv)[np.r_[3:6, 10:13]]
+        return _python_residual(params, z, vel_ned, yaw, wind_ned, altitude)
 
     for pitch in (0.0, -0.2, -0.4):
         sol = root(resid, np.array([0.55, 0.0, 0.0, 0.0, 0.0, pitch]), method="hybr",
@@ -132,7 +153,7 @@ def _scipy_trim(params, vel_ned=(0.0, 0.0, 0.0), yaw=0.0, wind_ned=(0.0, 0.0, 0.
 
 
 @pytest.mark.parametrize("params,kw", CONDITIONS + [
-    (VERTEX, {"vel_ned": (11.11, 0.0, 0.0)}),  # 40 km/h: the level guess has a false root
+    (VERTEX, {"vel_ned": (11.11, 0.0, 0.0)}),  # 40 km/h
     (PARAMS.perturbed(inertia=0.8, mass=0.9, vane_effectiveness=0.85),
      {"vel_ned": (-4.0, 3.0, 0.0), "yaw": 0.3}),
 ])
