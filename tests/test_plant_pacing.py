@@ -175,7 +175,7 @@ def test_truth_follows_the_sensors_and_an_fc_flying_on_it_waits_for_it(monkeypat
         plant_side.sendall(s0 + t0)  # the first sample: both at once
         time.sleep(0.05)
         fc.handle_sim(fc.sim.poll(0.5), time.monotonic())
-        assert fc.autopilot.estimate.time_s == pytest.approx(0.004)
+        assert fc.autopilot.estimate.t == pytest.approx(0.004)
         monkeypatch.setattr(fcp, "TRUTH_WAIT_S", 2.0)  # a loaded machine's timer, not the FC
         s1, t1 = frames(0.008)
         plant_side.sendall(s1)  # then the truth 50 ms behind its sample
@@ -186,7 +186,7 @@ def test_truth_follows_the_sensors_and_an_fc_flying_on_it_waits_for_it(monkeypat
         fc.handle_sim(got, time.monotonic())
         late.join()
         assert fc.counts["truth"] == 2
-        assert fc.autopilot.estimate.time_s == pytest.approx(0.008), "flew on the old truth"
+        assert fc.autopilot.estimate.t == pytest.approx(0.008), "flew on the old truth"
         # a truth that never comes holds the sample only TRUTH_WAIT_S, then it flies on
         monkeypatch.setattr(fcp, "TRUTH_WAIT_S", 0.01)
         s2, _ = frames(0.012)
