@@ -11,7 +11,8 @@ import socket
 import subprocess
 import sys
 import time
-from contextlib import contextmanager
+from collections.abc import AsyncIterator, Awaitable, Callable
+from contextlib import asynccontextmanager, contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,60 @@ def calm_lockstep_rig(tmp: Path, gains_path: Path, ground_links: int = 1):
                  logs[1]) as fc:  # fmt: skip
         yield ground, logs
         assert fc.poll() is None, logs[1].read_text()[-3000:]
+
+
+async def wait_for(fn: Callable[[], Awaitable], timeout: float, what: str,
+                   period: float = 0.1):
+    """Await ``fn()`` every ``period`` s until it returns something true (returned), or fail
+    after ``timeout`` s of wall time naming ``what`` and the last value."""
+    import asyncio
+
+    end = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < end:
+        last = await fn()
+        if last:
+            return last
+        await asyncio.sleep(period)
+    raise AssertionError(f"timed out waiting for {what} (last {last!r})")
+
+
+@asynccontextmanager
+async def connect_mavsdk(port: int, found_s: float = 20.0,
+                         healthy_s: float | None = 30.0) -> AsyncIterator:
+    """MAVSDK as a ground station (``udpin://127.0.0.1:port``), as QGroundControl connects:
+    yields (its first autopilot, a ``mavsdk.asyncio.System``; its ``TelemetryAsync``) once the
+    autopilot's heartbeat came (within ``found_s`` s) and, unless ``healthy_s`` is None, once
+    ``health_all_ok`` (within ``healthy_s`` s). Use this Telemetry: a new one knows nothing
+    (home, health, armed read their defaults) until the autopilot next streams them."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(config) as sdk:
+        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await sdk.first_autopilot(timeout_s=found_s)
+        assert system is not None, f"no autopilot on udp port {port} within {found_s} s"
+        tel = TelemetryAsync(system)
+        if healthy_s is not None:
+            await wait_for(tel.health_all_ok, healthy_s, "health_all_ok")
+        yield system, tel
+
+
+async def sim_time_s(tel) -> float:
+    """The autopilot's simulated time (s) in the last ATTITUDE_QUATERNION MAVSDK's Telemetry
+    (``tel``) received: a lockstep rig runs as fast as its processes go (faster or slower than
+    real time, by the machine's load), so a flight phase is timed on this clock."""
+    return (await tel.attitude_quaternion()).timestamp_us * 1e-6
+
+
+async def sim_sleep(tel, seconds: float) -> None:
+    """Wait until ``seconds`` of simulated time (:func:`sim_time_s`) went by."""
+    import asyncio
+
+    t0 = await sim_time_s(tel)
+    while await sim_time_s(tel) - t0 < seconds:
+        await asyncio.sleep(0.01)
 
 
 def first_from_plant(port: int, msg_type: str, timeout_s: float,
@@ -198,7 +253,12 @@ class GroundClient:
             time.sleep(0.5)
         else:
             raise AssertionError("hil-fc never accepted the arm command")
-        ack = self.command(22, *([float("nan")] * 7))
+        while True:  # TEMPORARILY_REJECTED (no position estimate yet): asked again, as arming
+            ack = self.command(22, *([float("nan")] * 7))
+            if ack is None or ack.result != mavutil.mavlink.MAV_RESULT_TEMPORARILY_REJECTED or (
+                    time.time() - t0 > timeout):
+                break
+            time.sleep(0.5)
         assert ack is not None and ack.result == 0, f"take-off refused: {ack}"
 
     def attitude_array(self) -> np.ndarray:

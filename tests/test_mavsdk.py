@@ -34,6 +34,7 @@ from hil.wire import (
 )
 from plant.geodesy import Home, ned_to_geodetic
 from plant.readings import GpsReading, ImuReading, TruthSample
+from tests.hil_helpers import connect_mavsdk, free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 G = 9.80665
@@ -57,12 +58,6 @@ class PlaceholderLaw:
         vz_cmd = max(-target.climb_rate_max, min(target.descent_rate_max, 1.5 * dz))
         acc_down = 4.0 * (vz_cmd - float(estimate.vel_ned[2]))
         return 0.5 * (1.0 - acc_down / G), 0.0, 0.0, 0.0
-
-
-def free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class FakePlant(threading.Thread):
@@ -179,36 +174,15 @@ def stop_fc(proc: subprocess.Popen) -> str:
     return out
 
 
-async def wait_for(fn, timeout: float, what: str, period: float = 0.1):
-    end = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < end:
-        last = await fn()
-        if last:
-            return last
-        await asyncio.sleep(period)
-    raise AssertionError(f"timed out waiting for {what} (last {last!r})")
-
-
 async def fly(gcs_port: int, plant: FakePlant) -> dict:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
-    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode
 
     report: dict = {}
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(config) as sdk:
-        await sdk.add_any_connection(f"udpin://127.0.0.1:{gcs_port}")
-        system = await sdk.first_autopilot(timeout_s=10.0)
-        assert system is not None, "no autopilot found"
+    async with connect_mavsdk(gcs_port, found_s=10.0, healthy_s=15.0) as (system, tel):
         report["vehicle_type"] = await system.vehicle_type()
         report["autopilot_type"] = await system.autopilot_type()
-        tel, act = TelemetryAsync(system), ActionAsync(system)
-
-        async def health_ok():
-            return await tel.health_all_ok()
-
-        await wait_for(health_ok, 15.0, "health_all_ok")
+        act = ActionAsync(system)
         health = await tel.health()
         report["health"] = health
 

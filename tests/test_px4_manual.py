@@ -192,23 +192,17 @@ def rig_e2e(tmp_path_factory, paper_gains):
 
 
 async def _fly_sticks(port: int) -> dict:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.manual_control import ManualControlAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
-    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode
 
-    from tests.test_mavsdk import wait_for
+    from tests.hil_helpers import connect_mavsdk, sim_sleep, wait_for
 
     out: dict = {}
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(config) as sdk:
-        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        system = await sdk.first_autopilot(timeout_s=20.0)
-        assert system is not None, "no autopilot"
-        tel, act, par = TelemetryAsync(system), ActionAsync(system), ParamAsync(system)
+    async with connect_mavsdk(port) as (system, tel):
+        act, par = ActionAsync(system), ParamAsync(system)
         man = ManualControlAsync(system)
-        await wait_for(tel.health_all_ok, 30.0, "health_all_ok")
         await par.set_param_float("MPC_VEL_MANUAL", 3.0)
         await act.arm()
         await act.takeoff()
@@ -275,7 +269,7 @@ async def _fly_sticks(port: int) -> dict:
         out["released_north"] = float(stopped[0] - p1[0])
         sticks[2] = 1.0
         a0 = -(await ned())[2]
-        await asyncio.sleep(1.5)
+        await sim_sleep(tel, 1.5)  # of simulated time: lockstep may run slower than real time
         out["climb_m"] = -(await ned())[2] - a0
         sticks[2] = 0.5
         await asyncio.sleep(1.0)

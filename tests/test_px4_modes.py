@@ -182,21 +182,15 @@ def rig(tmp_path_factory, paper_gains):
 
 
 async def _goto_and_return(port: int, north: float, rtl_alt: float) -> dict:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
-    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode
 
-    from tests.test_mavsdk import wait_for
+    from tests.hil_helpers import connect_mavsdk, wait_for
 
     out: dict = {}
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(config) as sdk:
-        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        system = await sdk.first_autopilot(timeout_s=20.0)
-        assert system is not None, "no autopilot"
-        tel, act, par = TelemetryAsync(system), ActionAsync(system), ParamAsync(system)
-        await wait_for(tel.health_all_ok, 30.0, "health_all_ok")
+    async with connect_mavsdk(port) as (system, tel):
+        act, par = ActionAsync(system), ParamAsync(system)
         home = await tel.home()
         origin = Home(home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
 

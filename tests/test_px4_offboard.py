@@ -182,21 +182,15 @@ SIDE_S, SPEED = 3.0, 1.0
 
 
 async def _velocity_square(port: int) -> dict:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityNedYaw
-    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode
 
-    from tests.test_mavsdk import wait_for
+    from tests.hil_helpers import connect_mavsdk, sim_time_s, wait_for
 
     out: dict = {}
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(config) as sdk:
-        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        system = await sdk.first_autopilot(timeout_s=20.0)
-        assert system is not None, "no autopilot"
-        tel, act, off = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
-        await wait_for(tel.health_all_ok, 30.0, "health_all_ok")
+    async with connect_mavsdk(port) as (system, tel):
+        act, off = ActionAsync(system), OffboardAsync(system)
         home = await tel.home()
         origin = Home(home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
 
@@ -208,9 +202,6 @@ async def _velocity_square(port: int) -> dict:
         async def still():
             v = await tel.velocity_ned()
             return math.hypot(v.north_m_s, v.east_m_s, v.down_m_s) < 0.1
-
-        async def sim_time():  # s: lockstep runs as fast as it can, so legs are timed on it
-            return (await tel.attitude_quaternion()).timestamp_us * 1e-6
 
         await act.arm()
         await act.takeoff()
@@ -232,8 +223,8 @@ async def _velocity_square(port: int) -> dict:
         speeds = []
         for vn, ve in ((SPEED, 0.0), (0.0, SPEED), (-SPEED, 0.0), (0.0, -SPEED)):
             await off.set_velocity_ned(VelocityNedYaw(vn, ve, 0.0, 0.0))
-            t0 = await sim_time()
-            while await sim_time() - t0 < SIDE_S:
+            t0 = await sim_time_s(tel)  # lockstep runs as fast as it can: legs on sim time
+            while await sim_time_s(tel) - t0 < SIDE_S:
                 v = await tel.velocity_ned()
                 speeds.append(math.hypot(v.north_m_s, v.east_m_s))
                 await asyncio.sleep(0.01)
@@ -342,9 +333,14 @@ def _offboard_loss(m) -> None:
     for _ in range(5):
         setpoint()
         pump(0.05)
-    command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, hb.Px4MainMode.OFFBOARD)
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end:
+    # streaming at 20 Hz until the HEARTBEAT (1 Hz of simulated time, which a loaded machine
+    # slows below real time) says OFFBOARD; the command again each second, as it is UDP
+    end, next_command = time.monotonic() + 15.0, 0.0
+    while state["mode"] != offboard and time.monotonic() < end:
+        if time.monotonic() >= next_command:
+            command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    hb.Px4MainMode.OFFBOARD)  # fmt: skip
+            next_command = time.monotonic() + 1.0
         setpoint()
         pump(0.05)
     assert state["mode"] == offboard, state
