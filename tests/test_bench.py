@@ -1,6 +1,7 @@
 """Every benchmark runs (on a tiny size). Timings are printed by `make bench`, never asserted."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -8,11 +9,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_every_benchmark_runs_small(tmp_path):
+def test_every_benchmark_runs_small(tmp_path, paper_gains):
     out = tmp_path / "results.json"
+    # the suite's gains file (designed once per session): run_all and bench_campaign would
+    # otherwise each design the same one, as a user without a gains file has them do
+    env = dict(os.environ, SAUCER_GAINS=str(paper_gains[1]))
     r = subprocess.run([sys.executable, str(ROOT / "bench" / "run_all.py"), "--small", "--out",
                         str(out)], capture_output=True, text=True, timeout=600,
-                       stdin=subprocess.DEVNULL)
+                       stdin=subprocess.DEVNULL, env=env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     res = json.loads(out.read_text())
     for name in ("bench_plant", "bench_estimator", "bench_synthesis", "bench_campaign",
