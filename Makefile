@@ -15,9 +15,11 @@ export RERUN_ANALYTICS := 0
 
 all: test
 
+# --no-compile: each module is byte-compiled when a process first imports it, instead of pip
+# compiling every file of every package up front (about 30 s of CPU, most never imported)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev]'
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-compile -e '.[dev]'
 	touch $(STAMP)
 
 # System packages the tests need: socat for the virtual serial pair.
@@ -40,8 +42,12 @@ $(WARM_STAMP): | $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# The suite on PYTEST_WORKERS processes (pytest-xdist), each test file on one worker so that a
+# file's shared vehicle or rig starts once: many tests wait (sockets, flights in real time,
+# MAVSDK polling) rather than compute. `make test PYTEST_WORKERS=0` runs it in one process.
+PYTEST_WORKERS ?= 2
 test: $(STAMP) sysdeps lint warm
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist loadfile
 
 demo: $(STAMP) warm
 	$(BIN)/hil-demo $(DEMO_ARGS)
