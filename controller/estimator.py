@@ -37,10 +37,16 @@ Attitude
 Position and velocity
     Three independent 3-state Kalman filters, one per NED axis, on ``[position, velocity,
     accelerometer bias]``. They predict with the accelerometer rotated to NED plus gravity and
-    are corrected by the barometer (down position ``-(pressure_alt - home.alt_m)``, every IMU
+    are corrected by the barometer (down position ``-(pressure_alt - baro_zero)``, every IMU
     sample) and by GNSS (north/east position, and velocity on all three axes). GNSS altitude is
-    not fused: the barometer holds the vertical. No barometer offset is estimated:
-    ``pressure_alt`` at home is taken to be ``home.alt_m``.
+    not fused: the barometer holds the vertical.
+
+    Height reference (as PX4's EKF2 with EKF2_HGT_REF = baro): ``baro_zero`` is by default the
+    first barometer sample, so down = 0 where the vehicle starts, whatever the altitude of the
+    origin (``home``, e.g. the first GNSS fix, with that fix's vertical noise); ``home.alt_m``
+    serves the geodetic conversions only. A caller that knows the pressure altitude of down = 0
+    (a start in the air over a known home) gives it as ``baro_zero_m``. No barometer drift is
+    estimated after that.
 
     GNSS delay: a fix describes the vehicle ``gps_delay_s`` before its time stamp. The filter
     keeps a short history (``history_s``) of its position and velocity, forms the innovation
@@ -364,7 +370,8 @@ _S_CORR = 59  # cumulative corrections to pn, pe, pd, vn, ve, vd since the start
 _S_HIST_I = 65  # next row of the history ring
 _S_BARO_RATIO, _S_GPS_POS_RATIO, _S_GPS_VEL_RATIO = 66, 67, 68  # test ratios
 _S_IN_AIR = 69  # flag: the caller says the vehicle is in the air (Estimator.in_air)
-N_STATE = 70
+_S_BARO_ZERO = 70  # pressure altitude of down = 0 (m); NaN: the next barometer sample sets it
+N_STATE = 71
 
 # tuning vector (derived from EstimatorConfig once)
 _C_G = 0
@@ -379,7 +386,7 @@ _C_MAX_DT, _C_RES_TAU = 19, 20
 _C_ACCEL_NOISE, _C_BIAS_RW2 = 21, 22
 _C_CONVERGE_MIN_S = 23
 _C_TILT_OK, _C_HEAD_OK, _C_TILT_LOST, _C_HEAD_LOST = 24, 25, 26, 27
-_C_HOME_ALT, _C_BARO_VAR, _C_BARO_RESET_S, _C_GATE2 = 28, 29, 30, 31
+_C_HOME_ALT, _C_BARO_VAR, _C_BARO_RESET_S, _C_GATE2 = 28, 29, 30, 31  # home alt: geodetic
 _C_DECLINATION = 32
 _C_GATE, _C_GPS_DELAY, _C_GPS_RESET_S = 33, 34, 35
 _C_IMU_TIMEOUT, _C_MAG_TIMEOUT, _C_BARO_TIMEOUT, _C_GPS_TIMEOUT = 36, 37, 38, 39
@@ -727,7 +734,11 @@ def _imu_step(st, hist, cnt, cfg, t, g, a, m, baro, mode, out):
     xn, xe, xd, pd, corr = _S_X, _S_X + 3, _S_X + 6, _S_P + 12, _S_CORR
     if use_baro:
         st[_S_T_BARO] = t
-        down = cfg[_C_HOME_ALT] - baro
+        zero = st[_S_BARO_ZERO]
+        if math.isnan(zero):  # the first barometer sample: down = 0 where the vehicle starts
+            zero = baro
+            st[_S_BARO_ZERO] = baro
+        down = zero - baro
         if st[_S_HAVE_BARO] != 0.0:
             p00, p01, p02 = st[pd], st[pd + 1], st[pd + 2]
             s = p00 + cfg[_C_BARO_VAR]
@@ -1097,7 +1108,8 @@ def history_rows(config: EstimatorConfig) -> int:
 
 def config_vector(home: Home, config: EstimatorConfig) -> np.ndarray:
     """The kernels' tuning vector (N_CONFIG) of a configuration at a home (the expected
-    magnetic field and declination there, the barometric zero ``home.alt_m``)."""
+    magnetic field and declination there; ``home.alt_m`` kept as the origin's altitude, not
+    the barometric zero: that is in the state, see `reset_state`)."""
     mag = magnetic_field_ned(home, config.decimal_year)
     declination = math.atan2(float(mag[1]), float(mag[0]))
     mag_norm = float(np.linalg.norm(mag))
@@ -1142,10 +1154,15 @@ def config_vector(home: Home, config: EstimatorConfig) -> np.ndarray:
 
 
 def reset_state(st: np.ndarray, hist: np.ndarray, cnt: np.ndarray,
-                config: EstimatorConfig) -> None:
+                config: EstimatorConfig, baro_zero_m: float | None = None) -> None:
     """Forget everything: attitude, biases, position, history, health and counters (the
-    state vector, the history and the counters in place)."""
+    state vector, the history and the counters in place).
+
+    ``baro_zero_m`` is the pressure altitude (m) of down = 0; None: the first barometer
+    sample after the reset (down = 0 where the vehicle starts, as PX4's EKF2 sets its baro
+    offset at initialisation)."""
     st[:] = 0.0
+    st[_S_BARO_ZERO] = _NAN if baro_zero_m is None else float(baro_zero_m)
     st[_S_Q] = 1.0
     st[_S_T] = _NAN  # no IMU sample yet
     st[_S_T_SEEN] = -math.inf
@@ -1169,10 +1186,13 @@ class Estimator:
     Parameters
     ----------
     home : Home
-        Origin of the NED frame (the estimate's ``pos_ned`` is about it); sets the expected
-        magnetic field and the barometric zero (``home.alt_m``).
+        Origin of the NED frame (the estimate's horizontal ``pos_ned`` is about it); sets the
+        expected magnetic field.
     config : EstimatorConfig, optional
         Tuning and thresholds; defaults suit the project's default `plant.sensors.SensorConfig`.
+    baro_zero_m : float, optional
+        Pressure altitude (m) of down = 0. None (default): the first barometer sample after
+        each `reset` (down = 0 where the vehicle starts, as PX4).
 
     Raises
     ------
@@ -1186,7 +1206,11 @@ class Estimator:
     either may come first at a shared time stamp. Read `healthy` before arming.
     """
 
-    def __init__(self, home: Home, config: EstimatorConfig | None = None) -> None:
+    def __init__(self, home: Home, config: EstimatorConfig | None = None,
+                 baro_zero_m: float | None = None) -> None:
+        if baro_zero_m is not None and not math.isfinite(baro_zero_m):
+            raise ValueError(f"baro_zero_m must be finite or None, got {baro_zero_m!r}")
+        self.baro_zero_m = baro_zero_m
         if not isinstance(home, Home):
             raise ValueError(f"home must be a Home, got {home!r}")
         if config is None:
@@ -1213,7 +1237,7 @@ class Estimator:
     # ------------------------------------------------------------------ state handling
     def reset(self) -> None:
         """Forget everything: attitude, biases, position, history, health and counters."""
-        reset_state(self._st, self._hist, self._cnt, self.config)
+        reset_state(self._st, self._hist, self._cnt, self.config, self.baro_zero_m)
         self._estimate = Estimate(0.0, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
                                   np.zeros(3))
 

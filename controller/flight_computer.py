@@ -11,7 +11,8 @@ in this order, as hil-fc has always done it:
    checks, then ``_gps_step``), then the IMU sample (``_imu_sample``: the checks, then
    ``_imu_step``); on ground truth (``SOURCE_TRUTH``) the truth vector is the estimate. The
    estimator runs only once started (``fc_st[FC_EST_ON]``): its home, and with it the tuning
-   vector ``est_cfg`` (expected magnetic field, barometric zero), is the first 3-D fix, set
+   vector ``est_cfg`` (expected magnetic field), is the first 3-D fix (down = 0 is the first
+   barometer sample after it, where the vehicle starts, as PX4's EKF2), set
    from Python (:meth:`FlightComputer.update_gps`, :meth:`FlightComputerBatch.start_estimator`:
    the World Magnetic Model is not compiled). An estimate is usable when it exists, is finite
    and its quaternion's norm is within 0.1 of 1.
@@ -497,12 +498,14 @@ class FlightComputer:
         self.home = None
 
     # ------------------------------------------------------------------ inputs
-    def start_estimator(self, home: Home) -> None:
+    def start_estimator(self, home: Home, baro_zero_m: float | None = None) -> None:
         """Start the estimator with its home (the origin of its NED frame: the first 3-D fix);
-        a started one starts over."""
+        a started one starts over. Down = 0 is the first barometer sample (where the vehicle
+        starts, as PX4's EKF2), or the pressure altitude ``baro_zero_m`` (m) if given."""
         self.home = home
         self._est_cfg[:] = config_vector(home, self.estimator_config)
-        reset_state(self._est_st, self._est_hist, self._est_cnt, self.estimator_config)
+        reset_state(self._est_st, self._est_hist, self._est_cnt, self.estimator_config,
+                    baro_zero_m)
         self._st[FC_EST_ON] = 1.0
         self._st[FC_HAVE_EST] = 0.0
 
@@ -711,6 +714,19 @@ def flight_computer_tunables(cfg: np.ndarray) -> list[Tunable]:
     ]
 
 
+def serve_tunables(registry: Any, tunables: Iterable[Tunable], set_param: Any) -> None:
+    """Register ``tunables`` in ``registry`` (a :class:`controller.params.ParamRegistry`),
+    ``set_param(name, value)`` called on each change, and apply the registry's values now
+    (their defaults, or a value set earlier): what hil-fc does at its start and the offline
+    loop with it, so both fly the registry's values to the last bit (MPC_TILTMAX_AIR is
+    served in deg and applied as ``math.radians`` of it)."""
+    tunables = list(tunables)
+    registry.register_all(tunables, on_change=set_param)
+    if set_param is not None:
+        for t in tunables:
+            set_param(t.name, registry.get(t.name))
+
+
 def set_fc_param(cfg: np.ndarray, name: str, value: float) -> None:
     """Set a parameter of :func:`flight_computer_tunables` in a configuration vector (N,) or
     (N vehicles, N_FC_CONFIG). Raises KeyError for another name."""
@@ -756,11 +772,13 @@ class FlightComputerBatch:
         self.out = np.zeros((n, N_OUT))
         self.homes: list[Home | None] = [None] * n
 
-    def start_estimator(self, i: int, home: Home) -> None:
-        """Start vehicle ``i``'s estimator at its home (its first 3-D fix)."""
+    def start_estimator(self, i: int, home: Home, baro_zero_m: float | None = None) -> None:
+        """Start vehicle ``i``'s estimator at its home (its first 3-D fix); down = 0 as in
+        :meth:`FlightComputer.start_estimator`."""
         self.homes[i] = home
         self.est_cfg[i] = config_vector(home, self.estimator_config)
-        reset_state(self.est_st[i], self.est_hist[i], self.est_cnt[i], self.estimator_config)
+        reset_state(self.est_st[i], self.est_hist[i], self.est_cnt[i], self.estimator_config,
+                    baro_zero_m)
         self.st[i, FC_EST_ON] = 1.0
         self.st[i, FC_HAVE_EST] = 0.0
 

@@ -342,11 +342,7 @@ class FlightController:
         if plugin is not None and hasattr(plugin, "tunables"):
             sources.append((list(plugin.tunables()), getattr(plugin, "set_param", None)))
         for tunables, setter in sources:
-            tunables = list(tunables)
-            params.register_all(tunables, on_change=setter)
-            for t in tunables:
-                if setter is not None:
-                    setter(t.name, params.get(t.name))
+            fcm.serve_tunables(params, tunables, setter)  # as the offline loop applies them
 
     def _reset_law(self) -> None:
         """At each take-off and a new simulation: the law's state (not the estimator's)."""

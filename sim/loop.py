@@ -463,7 +463,7 @@ class BatchClosedLoop:
         if origin == "home" and self.src == SRC_ESTIMATOR:
             h = self.home
             for i in range(n):
-                self.fc.start_estimator(i, h)
+                self.fc.start_estimator(i, h, baro_zero_m=h.alt_m)  # switched on at home
                 self.origin[i] = (h.lat_deg, h.lon_deg, h.alt_m)
         self.columns = tuple(columns)
         self.cols = np.array([COLUMNS.index(c) for c in self.columns], dtype=np.int64)

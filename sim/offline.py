@@ -10,9 +10,12 @@ A hover start holds its point (or its attitude): a constant target, flown in com
 its estimator starts at home on the ground under it (sim.loop.BatchClosedLoop's ``origin``).
 A flight from the ground is flown as ``hil-fc`` flies it: the flight state machine
 (controller/modes.py, with hil-fc's default parameters) runs between the control steps on the
-flight computer's estimate; it is armed, commanded to take off 1 s after the start and to land
-at the scenario's ``land_at`` (the events of sim/events.py), the flight computer reset when the
-take-off starts, and the state machine's automatic transitions made after each answer.
+flight computer's estimate, with the scenario's commands of sim/events.py (arm at 0 s, take off
+1 s after the start, land at ``land_at``) queued as hil-fc queues them from ``hil-plant
+--commands all``: arming waits for the pre-arm checks (a healthy estimate), the take-off follows
+in the same step; the flight computer reset when the take-off starts, and the state machine's
+automatic transitions made after each answer. It equals the flight through hil-plant + hil-fc
+in lockstep bit for bit (tests/test_parity.py).
 """
 
 from __future__ import annotations
@@ -26,11 +29,12 @@ import numpy as np
 from controller.law import FlightControlLaw
 from controller.metrics import attitude_summary, position_summary
 from plant.frames import euler_to_quat
+from plant.link_resolution import f32, wire_time
 from plant.params import SaucerParams
 from plant.scenario import Scenario
 from plant.trim import resting_state, trim
 from sim.events import TAKEOFF_AT_S, Schedule
-from sim.loop import COLUMNS, CONTROL_HZ, PHYSICS_HZ, UNITS, ClosedLoop
+from sim.loop import COLUMNS, CONTROL_HZ, DT, PHYSICS_HZ, SUB, UNITS, ClosedLoop
 
 __all__ = ["COLUMNS", "CONTROL_HZ", "PHYSICS_HZ", "UNITS", "TAKEOFF_AT_S", "FlightRecord",
            "fly", "initial_state", "largest_gust", "make_loop", "scenario_source",
@@ -227,57 +231,114 @@ def summarize(rec: FlightRecord, scenario: Scenario, hold: np.ndarray, diverged:
 
 
 class _GroundFlight:
-    """A flight from the ground as hil-fc flies it: the flight state machine between the
-    closed loop's control steps, on the flight computer's estimate."""
+    """A flight from the ground as hil-fc flies it, between the closed loop's control steps:
+    the flight state machine (controller/modes.py) with hil-fc's parameters, the flight
+    computer's tunables served and applied as hil-fc applies them
+    (:func:`controller.flight_computer.serve_tunables`), on the flight computer's estimate.
+
+    The scenario's commands (arm, take-off, land) come as ``hil-plant --commands all`` sends
+    them: in the control step whose period holds their time on the plant's clock, queued,
+    applied in order after that step's estimate and before its control; one refused for now
+    (TEMPORARILY_REJECTED: not ready) stays queued with the ones behind it and is tried again
+    at every step, so the vehicle arms at the first step its pre-arm checks pass (healthy
+    estimate, a fix seen) and takes off in that step. The compiled loop senses and controls
+    in one call, so a step in which a command is taken is flown again from a copy of the loop
+    taken before it, on the new target (the sensing is the same to the last bit). The state
+    machine's view (``Status``) is hil-fc's; its automatic transitions come after each step,
+    then the estimator hears whether the vehicle is in the air. The flight computer's control
+    is reset when a take-off starts."""
 
     def __init__(self, loop: ClosedLoop, scenario: Scenario) -> None:
+        from controller.flight_computer import flight_computer_tunables, serve_tunables
         from controller.modes import FlightStateMachine
         from controller.params import default_registry
 
         self.loop = loop
         self.scenario = scenario
         self.schedule = Schedule.from_scenario(scenario)
-        self.sm = FlightStateMachine(default_registry(), on_transition=self._on_transition)
+        registry = default_registry()
+        serve_tunables(registry, flight_computer_tunables(loop.fc.cfg[0]), self._set_param)
+        self.sm = FlightStateMachine(registry, on_transition=self._on_transition)
         self.hold: np.ndarray | None = None
+        self._reset = False  # a take-off started in this step: reset again if flown again
+
+    def _set_param(self, name: str, value: float) -> None:
+        from controller.flight_computer import set_fc_param
+
+        set_fc_param(self.loop.fc.cfg[0], name, value)
 
     def _on_transition(self, tr) -> None:
         from controller.modes import FlightState
 
         if tr.new is FlightState.TAKING_OFF and tr.old is not FlightState.TAKING_OFF:
             self.loop.fc.reset(0)  # as hil-fc does at each take-off
+            self._reset = True
 
     def _status(self, t: float):
-        from controller.flight_computer import OUT_EST, OUT_HAVE_EST
+        """The state machine's view after a step, as hil-fc builds it (hil.autopilot's
+        ``Autopilot.status``): ready when the estimate is healthy and the origin is set."""
+        from controller.flight_computer import FC_EST_ON, OUT_EST, OUT_HAVE_EST, OUT_HEALTHY
         from controller.modes import Status
-        from plant.frames import quat_to_euler
+        from plant.frames import quat_to_euler_nb
 
-        out = self.loop.fc.out[0]
-        if out[OUT_HAVE_EST] == 0.0:  # no estimate yet: the truth's start (at rest)
-            x = self.loop.x[0]
-            return Status(t, x[0:3].copy(), np.zeros(3), math.radians(self.scenario.yaw_deg),
-                          True, None)
-        e = out[OUT_EST:OUT_EST + 14]
-        return Status(t, e[1:4].copy(), e[4:7].copy(), float(quat_to_euler(e[7:11])[2]),
-                      True, None)
+        fc = self.loop.fc
+        out = fc.out[0]
+        if out[OUT_HAVE_EST] == 0.0:
+            return Status(t, None, None, 0.0, False, None)
+        ready = bool(out[OUT_HEALTHY] != 0.0) and fc.st[0, FC_EST_ON] != 0.0
+        e = out[OUT_EST:OUT_EST + 14].copy()
+        return Status(t, e[1:4], e[4:7], quat_to_euler_nb(e[7], e[8], e[9], e[10])[2], ready,
+                      None)
+
+    def _command(self, ev, status):
+        sm = self.sm
+        if ev.kind == "arm":
+            return sm.arm(status)
+        if ev.kind == "takeoff":  # COMMAND_INT's z: float32
+            outcome = sm.takeoff(status, altitude_m=f32(ev.data["altitude_m"]))
+            if outcome.accepted:
+                self.hold = sm.point  # MIS_TAKEOFF point: the altitude above home
+            return outcome
+        return sm.land(status)
+
+    def _fly_step(self, k: int) -> None:
+        loop, sm = self.loop, self.sm
+        loop.set_target(0, sm.target() if sm.armed else None)
+        loop.run(until_step=k + 1)
 
     def run(self, progress: Callable[[float], None] | None) -> None:
-        loop, sm, sc = self.loop, self.sm, self.scenario
+        import copy
+
+        from controller.modes import TEMPORARILY_REJECTED
+
+        loop, sm = self.loop, self.sm
+        queue: list = []
         for k in range(loop.n_steps):
-            t = k / CONTROL_HZ
-            status = self._status(t)
-            for ev in self.schedule.due(t, t + 1.0 / CONTROL_HZ):
-                if ev.kind == "arm":
-                    sm.arm(status)
-                elif ev.kind == "takeoff":
-                    sm.takeoff(status, altitude_m=sc.altitude)
-                    self.hold = sm.point  # MIS_TAKEOFF point: the altitude above home
-                elif ev.kind == "land":
-                    sm.land(status)
-            loop.set_target(0, sm.target())
-            loop.in_air[0] = 1.0 if sm.state.in_air else 0.0
-            loop.run(until_step=k + 1)
+            t_plant = (k * SUB) * DT  # hil-plant's clock (plant.sim.Simulator.t)
+            t = wire_time(t_plant)  # the sample's time as hil-fc reads it
+            queue += [e for e in self.schedule.due(t_plant, t_plant + 1.0 / CONTROL_HZ)
+                      if e.kind in ("arm", "takeoff", "land")]
+            before = None
+            if queue:  # the record is written row by row: shared, not copied
+                before = copy.deepcopy(loop, {id(loop.rec): loop.rec, id(loop.laws): loop.laws})
+            self._reset = False
+            self._fly_step(k)
             if loop.status[0] != 0:
                 break
+            taken = False
+            while queue:
+                if self._command(queue[0], self._status(t)).result == TEMPORARILY_REJECTED:
+                    break
+                queue.pop(0)
+                taken = True
+            if taken:  # this step flown again on the new target
+                loop.__dict__.update(before.__dict__)
+                if self._reset:
+                    loop.fc.reset(0)
+                self._fly_step(k)
+                if loop.status[0] != 0:
+                    break
             sm.update(self._status(t))  # after the answer, as hil-fc makes its transitions
+            loop.in_air[0] = 1.0 if sm.state.in_air else 0.0
             if progress is not None and k % CONTROL_HZ == 0:
-                progress(t)
+                progress(k / CONTROL_HZ)

@@ -181,7 +181,7 @@ def _rest(home: Home, params) -> Run:
     """Sitting on the ground (the plant on its feet), heading 30 deg."""
     run = Run("rest")
     sim = Simulator(params, resting_state(params, yaw=math.radians(30.0)))
-    est = Estimator(home)
+    est = Estimator(home, baro_zero_m=home.alt_m)
     _fly(run, sim, SensorSuite(SensorConfig(), home, seed=11), est, 3.0, lambda t: np.zeros(4))
     t = est.estimate.t
     run.snapshot(est, t + 0.01, t + 0.3, t + 1.0, math.nan, math.inf, -math.inf)
@@ -203,7 +203,7 @@ def _flight(home: Home, params) -> Run:
             u[3] += 0.06 * math.sin(2 * math.pi * 0.2 * s)
         return u
 
-    est = Estimator(home)
+    est = Estimator(home, baro_zero_m=home.alt_m)
     _fly(run, Simulator(params, tr.x), SensorSuite(SensorConfig(), home, seed=4), est, 4.5,
          u_of_t)
     run.snapshot(est)
@@ -309,7 +309,7 @@ def _events(home: Home) -> Run:
     run = Run("events")
     cfg = EstimatorConfig(gps_reset_s=0.5, baro_reset_s=0.3, gps_delay_s=0.08)
     sensors = SensorSuite(SensorConfig(), home, seed=9)
-    est = Estimator(home, cfg)
+    est = Estimator(home, cfg, home.alt_m)
     rep = dataclasses.replace
     t = _static(run, est, sensors, 0.0, 2.2)
     run.snapshot(est, t, t + 0.2)
@@ -391,12 +391,12 @@ def _align(home: Home) -> Run:
         ((0.0, 0.0, 45.0), "mag nan"), ((0.0, 89.0, 0.0), "mag nan"),
         ((10.0, 5.0, 60.0), "mag x3"), ((0.0, 0.0, 90.0), "free fall"),
     ]
-    est = Estimator(home)
+    est = Estimator(home, baro_zero_m=home.alt_m)
     for k, (euler, first) in enumerate(cases):
         if k % 2:
             est.reset()
         else:
-            est = Estimator(home, EstimatorConfig(gps_delay_s=0.1 + 0.01 * k))
+            est = Estimator(home, EstimatorConfig(gps_delay_s=0.1 + 0.01 * k), home.alt_m)
         if k == 3:  # a fix before any IMU sample
             fix = GpsReading(t, home.lat_deg, home.lon_deg, home.alt_m, np.zeros(3), 0.5, 0.8,
                              3, 10)
@@ -463,7 +463,7 @@ def _zero_delay(home: Home) -> Run:
     """No GNSS delay (the fix matches a history sample exactly), moving at 5 m/s, tilted."""
     run = Run("zero_delay")
     sensors = SensorSuite(SensorConfig(), home, seed=8)
-    est = Estimator(home, EstimatorConfig(gps_delay_s=0.0))
+    est = Estimator(home, EstimatorConfig(gps_delay_s=0.0), home.alt_m)
     q = euler_to_quat(math.radians(3.0), math.radians(-4.0), math.radians(200.0))
     _static(run, est, sensors, 0.0, 1.6, quat=q, vel=(4.0, 3.0, 0.5))
     return run

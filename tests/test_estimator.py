@@ -97,7 +97,7 @@ def _log(rows: list[tuple]) -> Log:
 def _converged_estimator(seed: int = 3, seconds: float = 6.0) -> tuple[Estimator, SensorSuite,
                                                                        float]:
     sensors = SensorSuite(SensorConfig(), HOME, seed=seed)
-    est = Estimator(HOME)
+    est = Estimator(HOME, baro_zero_m=HOME.alt_m)
     _fly_static(np.array([1.0, 0.0, 0.0, 0.0]), seconds, sensors, est)
     assert est.healthy
     return est, sensors, seconds
@@ -110,7 +110,7 @@ def test_at_rest_on_the_ground_converges_within_a_few_seconds() -> None:
     x0 = resting_state(PARAMS, yaw=math.radians(30.0))
     sim = Simulator(PARAMS, x0)
     sensors = SensorSuite(SensorConfig(), HOME, seed=11)
-    est = Estimator(HOME)
+    est = Estimator(HOME, baro_zero_m=HOME.alt_m)
     log = _fly_sim(sim, lambda t: np.zeros(4), 8.0, sensors, est)
     late = log.after(4.0)
     assert late.att.max() < 1.0
@@ -121,6 +121,51 @@ def test_at_rest_on_the_ground_converges_within_a_few_seconds() -> None:
     assert not log.healthy[0]
     assert est.health()["stationary"]
     assert sum(est.rejected.values()) == 0
+
+
+def _fc_on_the_ground(fix_alt_error_m: float) -> np.ndarray:
+    """hil-fc's estimator (the flight computer: started at the first 3-D fix, its origin)
+    sitting level on the ground at home for 6 s, every fix's altitude off by
+    ``fix_alt_error_m``; the estimated down position at each IMU sample (m)."""
+    from controller.flight_computer import FlightComputer
+    from plant.geodesy import geodetic_to_ned
+
+    sensors = SensorSuite(SensorConfig(), HOME, seed=5)
+    fc = FlightComputer(None)
+    level, zero = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
+    origin: list[Home] = []
+    pd = []
+    for k in range(int(round(6.0 / IMU_DT))):
+        t = k * IMU_DT
+        fc.step(sensors.imu(t, level, zero, np.array([0.0, 0.0, -G]), zero, zero), None)
+        fix = sensors.gps(t, zero, zero)
+        if fix is not None:
+            fix = dataclasses.replace(fix, alt_m=fix.alt_m + fix_alt_error_m)
+            if not origin:
+                origin.append(Home(fix.lat_deg, fix.lon_deg, fix.alt_m))
+            fc.update_gps(fix, geodetic_to_ned(origin[0], fix.lat_deg, fix.lon_deg, fix.alt_m))
+        e = fc.estimate()
+        pd.append(math.nan if e is None else float(e.pos_ned[2]))
+    return np.array(pd)
+
+
+def test_height_is_zero_where_the_vehicle_starts_whatever_the_first_fix_altitude() -> None:
+    """PX4's EKF2 with the barometer as height reference: down = 0 where the vehicle starts (the
+    barometer at initialisation); the origin's altitude (the first fix's, with its vertical
+    noise) serves the geodetic conversions only. With the barometric zero at the first fix's
+    altitude (before), the 2 m error of the fix was a 2 m error of the vehicle's height."""
+    low, high = _fc_on_the_ground(-2.0), _fc_on_the_ground(2.0)
+    late = slice(int(3.0 / IMU_DT), None)
+    for pd in (low, high):
+        assert np.all(np.abs(pd[late]) < 0.3)  # the baro's noise, not the fix's error
+    assert np.max(np.abs(low[late] - high[late])) < 0.01
+    # a given zero: down is -(pressure altitude - baro_zero_m), as for a start in the air
+    sensors = SensorSuite(SensorConfig(), HOME, seed=5)
+    est = Estimator(HOME, baro_zero_m=HOME.alt_m - 10.0)
+    log = _fly_static(np.array([1.0, 0.0, 0.0, 0.0]), 3.0, sensors, est)
+    assert np.abs(log.after(2.0).pos[:, 2] + 10.0).max() < 0.5  # 10 m above its zero
+    with pytest.raises(ValueError, match="baro_zero_m"):
+        Estimator(HOME, baro_zero_m=math.nan)
 
 
 def test_hover_trim_open_loop_then_vane_excitation_errors_bounded() -> None:
@@ -138,7 +183,7 @@ def test_hover_trim_open_loop_then_vane_excitation_errors_bounded() -> None:
 
     sim = Simulator(PARAMS, tr.x)
     sensors = SensorSuite(SensorConfig(), HOME, seed=4)
-    est = Estimator(HOME)
+    est = Estimator(HOME, baro_zero_m=HOME.alt_m)
     log = _fly_sim(sim, u, 16.0, sensors, est)
     hover = log.after(3.0, t_excite)
     assert hover.att.max() < 1.0
@@ -156,7 +201,7 @@ def test_hover_trim_open_loop_then_vane_excitation_errors_bounded() -> None:
 def test_tilted_static_attitude_is_recovered() -> None:
     q = euler_to_quat(math.radians(20.0), math.radians(-5.0), math.radians(90.0))
     sensors = SensorSuite(SensorConfig(), HOME, seed=5)
-    est = Estimator(HOME)
+    est = Estimator(HOME, baro_zero_m=HOME.alt_m)
     log = _fly_static(q, 6.0, sensors, est)
     late = log.after(3.0)
     assert late.att.max() < 1.0
@@ -171,7 +216,7 @@ def test_attitude_jump_unconverges_then_filter_recovers() -> None:
     """Truth jumps (the gyro never sees it): the complementary filter itself must pull the
     estimate to the new attitude; health drops while it is far off."""
     sensors = SensorSuite(SensorConfig(), HOME, seed=6)
-    est = Estimator(HOME)
+    est = Estimator(HOME, baro_zero_m=HOME.alt_m)
     _fly_static(np.array([1.0, 0.0, 0.0, 0.0]), 3.0, sensors, est)
     assert est.healthy
     q = euler_to_quat(math.radians(20.0), 0.0, math.radians(90.0))
@@ -189,7 +234,7 @@ def test_gyro_bias_is_estimated() -> None:
     sensors = SensorSuite(config, HOME, seed=7)
     true_bias = sensors.gyro_bias
     assert np.abs(true_bias).max() > 0.005  # a bias worth estimating (0.3 deg/s)
-    est = Estimator(HOME)
+    est = Estimator(HOME, baro_zero_m=HOME.alt_m)
     q = euler_to_quat(0.0, 0.0, math.radians(-45.0))
     log = _fly_static(q, 15.0, sensors, est)
     np.testing.assert_allclose(est.gyro_bias, true_bias, atol=1e-3)  # 5 % of the largest
@@ -205,7 +250,7 @@ def test_gps_delay_is_compensated(compensated: bool) -> None:
     """At 5 m/s a 0.1 s old fix is 0.5 m behind: fusing it as current biases the position."""
     sensors = SensorSuite(SensorConfig(), HOME, seed=8)
     delay = 0.1 if compensated else 0.0
-    est = Estimator(HOME, EstimatorConfig(gps_delay_s=delay))
+    est = Estimator(HOME, EstimatorConfig(gps_delay_s=delay), HOME.alt_m)
     vel = (4.0, 3.0, 0.0)
     log = _fly_static(np.array([1.0, 0.0, 0.0, 0.0]), 12.0, sensors, est, vel=vel)
     late = log.after(6.0)
@@ -312,7 +357,7 @@ def test_mag_disturbance_skipped_and_rejections_do_not_tilt() -> None:
 
 def test_not_healthy_before_first_fix_healthy_after_convergence() -> None:
     sensors = SensorSuite(SensorConfig(), HOME, seed=13)
-    est = Estimator(HOME)
+    est = Estimator(HOME, baro_zero_m=HOME.alt_m)
     assert not est.healthy
     level = np.array([1.0, 0.0, 0.0, 0.0])
     _fly_static(level, 5.0, sensors, est, gps=False)
@@ -337,7 +382,7 @@ def test_not_healthy_before_first_fix_healthy_after_convergence() -> None:
 def test_reproducible_with_a_seed() -> None:
     def run(seed: int) -> list[Estimate]:
         sensors = SensorSuite(SensorConfig(), HOME, seed=seed)
-        est = Estimator(HOME)
+        est = Estimator(HOME, baro_zero_m=HOME.alt_m)
         out = []
         q = euler_to_quat(0.1, -0.05, 1.0)
         force = dcm(q).T @ np.array([0.0, 0.0, -G])
@@ -361,7 +406,7 @@ def test_reproducible_with_a_seed() -> None:
 
 
 def test_estimate_type_and_config_validation() -> None:
-    est = Estimator(HOME)
+    est = Estimator(HOME, baro_zero_m=HOME.alt_m)
     e = est.update_imu(ImuReading(0.0, np.array([0.0, 0.0, -G]), np.zeros(3),
                                   est.mag_ned_expected, 954.0, 0.0, HOME.alt_m, 15.0))
     assert isinstance(e, Estimate)

@@ -50,9 +50,6 @@ estimator = "sensors"
 land_at = 8.0
 """
 TOLERANCE = 1e-9  # rad (attitude), m (position)
-# measured against the offline loop of b376284 (sim/offline.py's own loop) on 2026-12-21:
-# first beyond 1e-9 at t = 1.004 s (its take-off); the wire side is bit for bit (the test above)
-MEASURED = "position 1.63 m, attitude 0.041 rad"
 
 
 def _hil_flight(tmp_path, scenario_file, gains_path) -> np.ndarray:
@@ -166,13 +163,11 @@ def test_the_lockstep_flight_is_hil_fc_fed_its_frames_in_process(hil_flight, pap
     assert hil[-1, 3] - hil[land, 3] > 0.5  # and descends from land_at
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the offline loop does not reproduce the wire yet, max difference " + MEASURED + ": it "
-    "arms at t=0 and takes off at 1 s where hil-fc arms when its pre-arm checks pass (the "
-    "estimator converged, 2.2 s) and takes off in that step; its estimator starts at the true "
-    "home, hil-fc's at the first fix; it reads the sensors in float64 (the wire: float32 "
-    "HIL_SENSOR, integer HIL_GPS, float32 controls) at t = k / 250 (the wire: time_usec)"))
 def test_hil_flies_what_the_offline_loop_flies(hil_flight, paper_gains):
+    """sim.offline.fly flies the wire's flight: arming when hil-fc's pre-arm checks pass (the
+    queued take-off in that step), the origin at the first fix as received, the readings and
+    commands at the link's resolution, hil-fc's parameters; measured equal (position 0 m,
+    attitude < 1e-16 rad: the Euler angles of the two logs' own conversions)."""
     from controller.design import make_law
     from plant.params import load_params
     from plant.scenario import load_scenario

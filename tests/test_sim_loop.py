@@ -121,6 +121,8 @@ def test_ground_start_on_the_estimator_takes_off_and_lands(laws):
     alt = -rec.column("pd")
     t = rec.column("t")
     at_rest = alt[0]
-    assert alt[(t > 7.0) & (t < 10.0)].min() > at_rest + 2.5  # up at 3 m before the landing
+    # armed when the estimator passes the pre-arm checks (about 2.2 s), the take-off queued
+    # behind the arming as hil-fc queues it: up at 3 m well before the landing
+    assert alt[(t > 8.0) & (t < 10.0)].min() > at_rest + 2.5
     assert abs(alt[-1] - at_rest) < 0.05  # back on the ground
     assert rec.column("throttle")[-1] == 0.0  # touchdown: rotor off
