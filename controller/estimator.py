@@ -42,7 +42,8 @@ Position and velocity
     not fused: the barometer holds the vertical.
 
     Height reference (as PX4's EKF2 with EKF2_HGT_REF = baro): ``baro_zero`` is by default the
-    first barometer sample, so down = 0 where the vehicle starts, whatever the altitude of the
+    mean of the first `BARO_ZERO_SAMPLES` barometer samples (0.5 s at 250 Hz; the first sample
+    alone until then), so down = 0 where the vehicle starts, whatever the altitude of the
     origin (``home``, e.g. the first GNSS fix, with that fix's vertical noise); ``home.alt_m``
     serves the geodetic conversions only. A caller that knows the pressure altitude of down = 0
     (a start in the air over a known home) gives it as ``baro_zero_m``. No barometer drift is
@@ -119,6 +120,9 @@ REJECT_REASONS = (
 _TWO_PI = 2.0 * math.pi
 _BIAS_TILT2 = math.sin(math.radians(3.0)) ** 2  # bias learnt only below 3 deg tilt residual
 _BIAS_HEADING = math.radians(5.0)  # and 5 deg heading residual
+#: Barometer samples averaged into the barometric zero after a start (0.5 s at 250 Hz), as
+#: EKF2 sets its baro offset from the low-passed barometer over its first samples.
+BARO_ZERO_SAMPLES = 125
 
 
 @dataclass(frozen=True, slots=True)
@@ -370,8 +374,9 @@ _S_CORR = 59  # cumulative corrections to pn, pe, pd, vn, ve, vd since the start
 _S_HIST_I = 65  # next row of the history ring
 _S_BARO_RATIO, _S_GPS_POS_RATIO, _S_GPS_VEL_RATIO = 66, 67, 68  # test ratios
 _S_IN_AIR = 69  # flag: the caller says the vehicle is in the air (Estimator.in_air)
-_S_BARO_ZERO = 70  # pressure altitude of down = 0 (m); NaN: the next barometer sample sets it
-N_STATE = 71
+_S_BARO_ZERO = 70  # pressure altitude of down = 0 (m): the mean of the first barometer samples
+_S_BARO_ZERO_N = 71  # barometer samples in that mean so far (BARO_ZERO_SAMPLES: fixed)
+N_STATE = 72
 
 # tuning vector (derived from EstimatorConfig once)
 _C_G = 0
@@ -735,9 +740,12 @@ def _imu_step(st, hist, cnt, cfg, t, g, a, m, baro, mode, out):
     if use_baro:
         st[_S_T_BARO] = t
         zero = st[_S_BARO_ZERO]
-        if math.isnan(zero):  # the first barometer sample: down = 0 where the vehicle starts
-            zero = baro
-            st[_S_BARO_ZERO] = baro
+        nz = st[_S_BARO_ZERO_N]
+        if nz < BARO_ZERO_SAMPLES:  # after a start: down = 0 where the vehicle starts
+            nz += 1.0
+            zero = baro if nz == 1.0 else zero + (baro - zero) / nz
+            st[_S_BARO_ZERO] = zero
+            st[_S_BARO_ZERO_N] = nz
         down = zero - baro
         if st[_S_HAVE_BARO] != 0.0:
             p00, p01, p02 = st[pd], st[pd + 1], st[pd + 2]
@@ -1158,11 +1166,13 @@ def reset_state(st: np.ndarray, hist: np.ndarray, cnt: np.ndarray,
     """Forget everything: attitude, biases, position, history, health and counters (the
     state vector, the history and the counters in place).
 
-    ``baro_zero_m`` is the pressure altitude (m) of down = 0; None: the first barometer
-    sample after the reset (down = 0 where the vehicle starts, as PX4's EKF2 sets its baro
-    offset at initialisation)."""
+    ``baro_zero_m`` is the pressure altitude (m) of down = 0; None: the mean of the first
+    `BARO_ZERO_SAMPLES` barometer samples after the reset (down = 0 where the vehicle starts,
+    as PX4's EKF2 sets its baro offset from its low-passed first samples)."""
     st[:] = 0.0
-    st[_S_BARO_ZERO] = _NAN if baro_zero_m is None else float(baro_zero_m)
+    if baro_zero_m is not None:
+        st[_S_BARO_ZERO] = float(baro_zero_m)
+        st[_S_BARO_ZERO_N] = BARO_ZERO_SAMPLES
     st[_S_Q] = 1.0
     st[_S_T] = _NAN  # no IMU sample yet
     st[_S_T_SEEN] = -math.inf
@@ -1191,8 +1201,9 @@ class Estimator:
     config : EstimatorConfig, optional
         Tuning and thresholds; defaults suit the project's default `plant.sensors.SensorConfig`.
     baro_zero_m : float, optional
-        Pressure altitude (m) of down = 0. None (default): the first barometer sample after
-        each `reset` (down = 0 where the vehicle starts, as PX4).
+        Pressure altitude (m) of down = 0. None (default): the mean of the first
+        `BARO_ZERO_SAMPLES` barometer samples after each `reset` (down = 0 where the vehicle
+        starts, as PX4).
 
     Raises
     ------

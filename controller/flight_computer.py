@@ -11,8 +11,8 @@ in this order, as hil-fc has always done it:
    checks, then ``_gps_step``), then the IMU sample (``_imu_sample``: the checks, then
    ``_imu_step``); on ground truth (``SOURCE_TRUTH``) the truth vector is the estimate. The
    estimator runs only once started (``fc_st[FC_EST_ON]``): its home, and with it the tuning
-   vector ``est_cfg`` (expected magnetic field), is the first 3-D fix (down = 0 is the first
-   barometer sample after it, where the vehicle starts, as PX4's EKF2), set
+   vector ``est_cfg`` (expected magnetic field), is the first 3-D fix (down = 0 is the mean of
+   the first barometer samples after it, where the vehicle starts, as PX4's EKF2), set
    from Python (:meth:`FlightComputer.update_gps`, :meth:`FlightComputerBatch.start_estimator`:
    the World Magnetic Model is not compiled). An estimate is usable when it exists, is finite
    and its quaternion's norm is within 0.1 of 1.
@@ -500,8 +500,9 @@ class FlightComputer:
     # ------------------------------------------------------------------ inputs
     def start_estimator(self, home: Home, baro_zero_m: float | None = None) -> None:
         """Start the estimator with its home (the origin of its NED frame: the first 3-D fix);
-        a started one starts over. Down = 0 is the first barometer sample (where the vehicle
-        starts, as PX4's EKF2), or the pressure altitude ``baro_zero_m`` (m) if given."""
+        a started one starts over. Down = 0 is the mean of the first barometer samples (where
+        the vehicle starts, as PX4's EKF2), or the pressure altitude ``baro_zero_m`` (m) if
+        given."""
         self.home = home
         self._est_cfg[:] = config_vector(home, self.estimator_config)
         reset_state(self._est_st, self._est_hist, self._est_cnt, self.estimator_config,
