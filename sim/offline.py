@@ -34,7 +34,16 @@ from plant.params import SaucerParams
 from plant.scenario import Scenario
 from plant.trim import resting_state, trim
 from sim.events import TAKEOFF_AT_S, Schedule
-from sim.loop import COLUMNS, CONTROL_HZ, DT, PHYSICS_HZ, SUB, UNITS, ClosedLoop
+from sim.loop import (
+    COLUMNS,
+    CONTROL_HZ,
+    DT,
+    PHYSICS_HZ,
+    SRC_ESTIMATOR,
+    SUB,
+    UNITS,
+    ClosedLoop,
+)
 
 __all__ = ["COLUMNS", "CONTROL_HZ", "PHYSICS_HZ", "UNITS", "TAKEOFF_AT_S", "FlightRecord",
            "fly", "initial_state", "largest_gust", "make_loop", "scenario_source",
@@ -285,7 +294,9 @@ class _GroundFlight:
         out = fc.out[0]
         if out[OUT_HAVE_EST] == 0.0:
             return Status(t, None, None, 0.0, False, None)
-        ready = bool(out[OUT_HEALTHY] != 0.0) and fc.st[0, FC_EST_ON] != 0.0
+        # hil-fc's origin: the first fix on the estimator, the first truth on truth (home)
+        origin = self.loop.src != SRC_ESTIMATOR or fc.st[0, FC_EST_ON] != 0.0
+        ready = bool(out[OUT_HEALTHY] != 0.0) and origin
         e = out[OUT_EST:OUT_EST + 14].copy()
         return Status(t, e[1:4], e[4:7], quat_to_euler_nb(e[7], e[8], e[9], e[10])[2], ready,
                       None)

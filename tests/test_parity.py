@@ -187,3 +187,19 @@ def test_hil_flies_what_the_offline_loop_flies(hil_flight, paper_gains):
     assert worst <= TOLERANCE, (
         f"HIL and offline differ: position by {d_pos.max():.3g} m, attitude by "
         f"{d_att.max():.3g} rad; first beyond {TOLERANCE:g} at t = {hil[first, 0]:.3f} s")
+
+
+def test_a_ground_start_on_truth_arms_at_once_and_takes_off_on_time(paper_gains):
+    """On truth hil-fc's origin is the first truth, so the pre-arm checks pass at the first
+    sample: armed at 0 s, the take-off at the scenario's 1 s (on the estimator it waits for
+    the estimator, as the lockstep flight above)."""
+    from controller.design import make_law
+    from plant.params import load_params
+    from plant.scenario import load_scenario
+    from sim.events import TAKEOFF_AT_S
+    from sim.offline import fly
+
+    sc = load_scenario("takeoff").with_(duration=3.0, land_at=None, wind=[])
+    rec = fly(sc, load_params(), make_law(paper_gains[0], "h2hinf"), estimate="truth")
+    t, thr = rec.column("t"), rec.column("throttle")
+    assert t[np.flatnonzero(thr > 0.0)[0]] == pytest.approx(TAKEOFF_AT_S + 0.004)
