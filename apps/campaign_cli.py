@@ -93,9 +93,9 @@ def campaign_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dask", nargs="?", const="local", default=None, metavar="ADDRESS",
                     help="run on a Dask cluster: a local one (127.0.0.1, 2 workers) when no "
                          "ADDRESS is given, else the scheduler at ADDRESS")
-    ap.add_argument("--threads", type=positive_int, default=1,
-                    help="numba threads for the plant in process (default 1; --dask uses "
-                         "every core with one process each)")
+    ap.add_argument("--threads", type=positive_int, default=None,
+                    help="numba threads of the closed loop in process (default: every core; "
+                         "--dask uses every core with one process each)")
     ap.add_argument("--no-plots", action="store_true", help="skip envelope.png")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)

@@ -100,10 +100,14 @@ def _figures(res, c) -> dict:
 
 
 def run(small: bool = False, flights: int | None = None, duration: float | None = None,
-        doc: dict | None = None, estimate: str = "estimator") -> dict:
+        doc: dict | None = None, estimate: str = "estimator", threads: int | None = None) -> dict:
     """Measure and return the figures (``small`` for a seconds-long smoke run; ``doc`` a gains
     document, else the file $SAUCER_GAINS names (run_all.py designs one for every benchmark),
-    else designed now)."""
+    else designed now; ``threads`` the numba threads of the campaign in process and of the bare
+    plant beside it, every core by default)."""
+    import numba
+
+    threads = threads or int(numba.config.NUMBA_NUM_THREADS)
     p = load_params()
     gains = os.environ.get("SAUCER_GAINS")
     if doc is None and gains and Path(gains).is_file():
@@ -121,13 +125,13 @@ def run(small: bool = False, flights: int | None = None, duration: float | None 
     run_chunk(c.with_(duration=1.0), p, {"h2hinf": doc}, sample_flights(c)[:2])
     out = {"machine": machine(), "load_average_1min": os.getloadavg()[0],
            "campaign": {"flights": flights, "duration_s": duration, "designs": list(c.designs),
-                        "chunk": c.chunk, "estimate": c.estimate}}
+                        "chunk": c.chunk, "estimate": c.estimate, "threads": threads}}
     docs = {"h2hinf": doc}
     nv = c.chunk * len(c.designs)
     (out["plant_baseline_vehicle_steps_per_s"],
      out["plant_baseline_vehicle_steps_per_cpu_s"]) = _plant_baseline(
-        p, nv, 200 if small else 20_000)
-    out["in_process"] = _figures(run_campaign(c, p, docs, progress=False), c)
+        p, nv, 200 if small else 20_000, threads)
+    out["in_process"] = _figures(run_campaign(c, p, docs, progress=False, threads=threads), c)
     out["in_process"]["plant_over_campaign"] = (out["plant_baseline_vehicle_steps_per_s"]
                                                 / out["in_process"]["vehicle_steps_per_s"])
     out["dask_local"] = _figures(run_campaign(c, p, docs, dask="local", progress=False), c)
@@ -145,9 +149,10 @@ def main() -> None:
     ap.add_argument("--duration", type=float)
     ap.add_argument("--estimate", default="estimator",
                     choices=("estimator", "truth", "truth-noise"))
+    ap.add_argument("--threads", type=int, help="numba threads in process (default: every core)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    r = run(a.small, a.flights, a.duration, estimate=a.estimate)
+    r = run(a.small, a.flights, a.duration, estimate=a.estimate, threads=a.threads)
     if a.json:
         print(json.dumps(r, indent=2))
         return
@@ -158,7 +163,7 @@ def main() -> None:
           f"{r['load_average_1min_after']:.2f} after")
     print(f"  {cc['flights']} flights of {cc['duration_s']:g} s on the {cc['estimate']}, design "
           f"{cc['designs']}, {cc['chunk']} flights per batch")
-    print(f"  bare batched plant (N = {cc['chunk']}, 1 thread)   : "
+    print(f"  bare batched plant (N = {cc['chunk']}, {cc['threads']} threads)  : "
           f"{r['plant_baseline_vehicle_steps_per_s']:>12,.0f} vehicle-steps/s "
           f"({r['plant_baseline_vehicle_steps_per_cpu_s']:,.0f} per CPU-s)")
     for key in ("in_process", "dask_local"):

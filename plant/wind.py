@@ -487,6 +487,10 @@ class DrydenWind:
 
     def reset(self) -> None:
         """Rewind to t = 0 with the seed's initial state (stationary draw)."""
+        self._started = False  # drawn at the first query (BatchWind draws its own stream)
+
+    def _start(self) -> None:
+        self._started = True
         self._rng = self.noise_source()
         self._noise = np.empty((0, 5))
         self._noise_i = 0
@@ -520,6 +524,8 @@ class DrydenWind:
 
     def _advance_to(self, t: float) -> float:
         """Advance so that step k <= t/dt < k+1; return the fraction t/dt - k."""
+        if not self._started:
+            self._start()
         s = t / self.dt
         k = math.floor(s + 1e-9)
         if k < self._k:

@@ -358,6 +358,47 @@ def scenario_toml(doc: dict[str, Any], header: str = "") -> str:
 
 # ----------------------------------------------------------------------------------- the engine
 
+class _OneBlasThread:
+    """OpenBLAS (numpy's and scipy's copies) on one thread inside the block, as before after it.
+
+    A chunk builds each sample's Dryden filters (scipy ``expm`` and ``eigh`` of 2 x 2
+    matrices): with OpenBLAS's default threads on a loaded 2-core machine one such ``expm``
+    was measured at 12 ms against 0.02 ms on one thread (its threads spin-wait for a core).
+    Does nothing where the libraries are not found (another BLAS, no /proc)."""
+
+    _NAMES = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+              "openblas_set_num_threads64_", "openblas_set_num_threads")
+
+    def __enter__(self) -> _OneBlasThread:
+        import ctypes
+
+        self._undo: list[tuple[Any, int]] = []
+        try:
+            with open("/proc/self/maps") as fh:
+                paths = sorted({ln.split()[-1] for ln in fh
+                                if "openblas" in ln.rsplit("/", 1)[-1].lower()})
+        except OSError:
+            return self
+        for path in paths:
+            try:
+                lib = ctypes.CDLL(path)
+            except OSError:
+                continue
+            for name in self._NAMES:
+                setter = getattr(lib, name, None)
+                getter = getattr(lib, name.replace("set_num", "get_num"), None)
+                if setter is not None and getter is not None:
+                    getter.restype = ctypes.c_int
+                    self._undo.append((setter, int(getter())))
+                    setter(1)
+                    break
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for setter, n in self._undo:
+            setter(n)
+
+
 @dataclass
 class ChunkResult:
     """What one chunk of samples, flown by every design, returns."""
@@ -450,8 +491,10 @@ def run_chunk(c: Campaign, params, docs: dict[str, dict], rows: list[dict[str, A
     g = params["environment.gravity"]
     laws = [make_law(docs[d], DESIGNS[d][0], g) for d in designs]
     plants = [s.plant_params(params) for s in scen]
+    with _OneBlasThread():
+        winds = [s.make_wind() for s in scen]
     loop = BatchClosedLoop(
-        plants * nd, np.tile(x0s, (nd, 1)), [s.make_wind() for s in scen],
+        plants * nd, np.tile(x0s, (nd, 1)), winds,
         [law for law in laws for _ in range(ns)], hold, math.radians(scen[0].yaw_deg),
         scen[0].mode, c.duration, estimate=c.estimate,
         noise_seeds=[s.sensor_seed for s in scen], noise_levels=scen[0].truth_noise or None,
@@ -513,7 +556,7 @@ def _chunks(rows: list, size: int) -> list[list]:
 
 
 def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None = None,
-                 progress: bool = True, threads: int | None = 1) -> CampaignResult:
+                 progress: bool = True, threads: int | None = None) -> CampaignResult:
     """Fly every sample of ``c`` with every design.
 
     Parameters
@@ -525,11 +568,11 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
         processes, one thread each, on 127.0.0.1, no dashboard); or a scheduler address
         (``tcp://host:8786``) of an existing cluster whose workers have this package
     progress : show a tqdm bar (flights)
-    threads : numba threads of the plant in process (None: numba's default, every core). One
-        by default: the batch steps in one parallel region per control period, and on a
-        loaded machine a two-thread region stalls on whichever thread is descheduled (measured
-        here: 6x slower than one thread); ``dask="local"`` uses both cores, one process each.
-        On a local Dask cluster each worker uses one.
+    threads : numba threads of the closed loop in process (None: every core numba has,
+        ``NUMBA_NUM_THREADS``); the batch advances a simulated second per parallel region, so
+        a descheduled thread costs at most the rest of that region (at load 6 on 2 cores, 100
+        vehicles: 2 threads 2.4-2.7 s wall against 3.1-3.5 s on one). On a local Dask cluster
+        each worker uses one.
 
     Returns
     -------
@@ -550,7 +593,11 @@ def run_campaign(c: Campaign, params, docs: dict[str, dict], *, dask: str | None
     setup = 0.0
     results: list[ChunkResult | None] = [None] * len(jobs)
     if dask is None:
-        executor = "in-process" + (f" ({threads} numba threads)" if threads else "")
+        if threads is None:
+            import numba
+
+            threads = int(numba.config.NUMBA_NUM_THREADS)
+        executor = f"in-process ({threads} numba thread{'s' if threads > 1 else ''})"
         tick = bar.update if bar is not None else None
         for j, ch in enumerate(jobs):
             results[j] = run_chunk(c, params, designs_docs, ch, progress=tick,
