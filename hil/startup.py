@@ -45,7 +45,7 @@ log = logging.getLogger(__name__)
 # Wall time (s) a cold start's kernels took here on 2 cores (the low end with the machine to
 # itself, the high end shared with a test suite), to tell a user what to expect;
 # `python -m hil.startup` prints what they take on the machine it runs on.
-COLD_LOAD_S = {"hil-plant": (15, 60), "hil-fc": (20, 120)}
+COLD_LOAD_S = {"hil-plant": (15, 60), "hil-fc": (20, 120), "hil-sim": (30, 180)}
 BOOT_SYSID, BOOT_COMPID = 1, 1  # the autopilot's ids (hil.autopilot.autopilot.SYSID, COMPID)
 BOOT_STATUS_PERIOD_S = 1.0  # HEARTBEAT and SYS_STATUS while booting (PX4: 1 Hz heartbeat)
 ARM = 400  # MAV_CMD_COMPONENT_ARM_DISARM

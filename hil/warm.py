@@ -32,10 +32,31 @@ def _warm_fc() -> None:
     load_kernels("hil.warm:warm_law")
 
 
+def _warm_sim() -> None:
+    """The closed loop of sim/ (hil-sim, campaigns, the parity test): a fraction of a second of
+    the paper scenario (hover start) and of the take-off scenario (ground start, the flight
+    modes between compiled steps), serial and batched (the campaign's parallel kernel), on each
+    estimate source; so that no test compiles it, and no two test workers compile the same
+    kernel at once."""
+    from plant.params import load_params
+    from plant.scenario import load_scenario
+    from sim.offline import fly, largest_gust
+
+    law = warm_law()
+    params = load_params()
+    for name in ("paper", "takeoff"):
+        s = load_scenario(name).with_(duration=0.2)
+        for estimate in ("estimator", "truth", "truth-noise"):
+            fly(s, params, law, estimate=estimate)
+    largest_gust(load_scenario("paper").with_(duration=0.2), params, law, hi=0.5, step=0.25)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m hil.warm``: compile both processes' kernels into the cache now."""
+    """``python -m hil.warm``: compile the processes' and the closed loop's kernels into the
+    cache now."""
     del argv
-    for process, warm in (("hil-plant", _warm_plant), ("hil-fc", _warm_fc)):
+    for process, warm in (("hil-plant", _warm_plant), ("hil-fc", _warm_fc),
+                          ("hil-sim", _warm_sim)):
         if is_warm(process):
             print(f"{process}: kernels already in {_jit.cache_dir()}", flush=True)
             continue

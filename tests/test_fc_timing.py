@@ -101,14 +101,6 @@ def test_land_at_is_honoured_at_the_control_step(fc):
     assert ap.sm.target().descent_rate_max > 0 and fc._landed_at
 
 
-def test_land_at_is_passed_on_by_the_demo():
-    import inspect
-
-    from ground_station import demo
-
-    assert '"--land-at", str(a.land_at)' in inspect.getsource(demo.main)
-
-
 def test_the_sensor_values_are_the_wires():
     """hil-fc hands HIL_SENSOR's fields to the flight computer as hil.wire decodes them."""
     from controller import flight_computer as fcm

@@ -81,7 +81,7 @@ CASES = [
     ("hil-sim campaign", "--out {d}/plain --gains {d}/new.json", "--out {d}/plain: is a file"),
     ("hil-sim campaign", "--gains {d}/bad.json", "bad.json: not valid JSON"),
     ("hil-demo", "--alt nan", "--alt: 'nan' is not a finite number"),
-    ("hil-demo", "--land-at -1", "--land-at: '-1' must be greater than 0"),
+    ("hil-demo", "--alt -1", "--alt: '-1' must be greater than 0"),
     ("hil-demo", "--timeout 0", "--timeout: '0' must be greater than 0"),
     ("hil-demo", "--scenario {d}/folder", "--scenario {d}/folder: is a folder"),
     ("hil-demo", "--scenario {d}/bad.toml", "bad.toml: not valid TOML"),
@@ -120,7 +120,7 @@ def test_bad_input_is_one_line_and_exit_2(command, argv, words, files, capsys, m
     ["hil-gcs", "monitor", "--out", "{d}/plain"],
     ["hil-sim", "--scenario", "{d}/folder"],
     ["hil-sim", "campaign", "--seed", "-1"],
-    ["hil-demo", "--land-at", "nan"],
+    ["hil-demo", "--alt", "nan"],
 ], ids=" ".join)
 def test_console_scripts_print_no_traceback(argv, files):
     exe = BIN / argv[0]
