@@ -20,13 +20,13 @@ file is rejected naming the key::
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from plant.params import SaucerParams
+from plant.table_checks import TableChecks
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -89,12 +89,7 @@ class Scenario:
         return replace(self, **changes)
 
 
-def _number(key: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ScenarioError(f"scenario key '{key}' must be a finite number, got {v!r}")
-    if not lo <= v <= hi:
-        raise ScenarioError(f"scenario key '{key}' = {v} is out of range [{lo}, {hi}]")
-    return float(v)
+_number = TableChecks(ScenarioError, "scenario").number
 
 
 def parse_scenario(doc: dict[str, Any], source: str = "<dict>") -> Scenario:

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 import plant
+from plant.table_checks import TableChecks
 
 CAMPAIGN_DIR = Path(plant.__file__).resolve().parent / "campaigns"
 from sim.loop import CONTROL_HZ, ESTIMATE_SOURCES, PHYSICS_HZ  # noqa: E402
@@ -128,28 +129,8 @@ class Campaign:
         return replace(self, **changes)
 
 
-def _num(key: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise CampaignError(f"campaign key '{key}' must be a finite number, got {v!r}")
-    if not lo <= v <= hi:
-        raise CampaignError(f"campaign key '{key}' = {v} is out of range [{lo}, {hi}]")
-    return float(v)
-
-
-def _int(key: str, v: Any, lo: int, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise CampaignError(f"campaign key '{key}' must be an integer, got {v!r}")
-    if not lo <= v <= hi:
-        raise CampaignError(f"campaign key '{key}' = {v} is out of range [{lo}, {hi}]")
-    return int(v)
-
-
-def _str(key: str, v: Any, choices: tuple[str, ...] | None = None) -> str:
-    if not isinstance(v, str):
-        raise CampaignError(f"campaign key '{key}' must be a string, got {v!r}")
-    if choices is not None and v not in choices:
-        raise CampaignError(f"campaign key '{key}' must be one of {list(choices)}, got {v!r}")
-    return v
+_CHECKS = TableChecks(CampaignError, "campaign")
+_num, _int, _str = _CHECKS.number, _CHECKS.integer, _CHECKS.string
 
 
 _TOP = {"name", "description", "flights", "sampling", "seed", "duration", "chunk", "designs",

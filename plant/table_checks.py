@@ -1,0 +1,41 @@
+"""Checks of the values of a parsed TOML table (scenarios, campaigns): one implementation, whose
+errors name the file's kind and the key."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+
+class TableChecks:
+    """Number, integer and string checks raising ``error`` with messages that begin with
+    ``"<kind> key '<key>'"``."""
+
+    def __init__(self, error: type[Exception], kind: str) -> None:
+        self.error = error
+        self.kind = kind
+
+    def number(self, key: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:
+        """A finite number in [lo, hi], as a float."""
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise self.error(f"{self.kind} key '{key}' must be a finite number, got {v!r}")
+        if not lo <= v <= hi:
+            raise self.error(f"{self.kind} key '{key}' = {v} is out of range [{lo}, {hi}]")
+        return float(v)
+
+    def integer(self, key: str, v: Any, lo: int, hi: int) -> int:
+        """An integer (not a bool) in [lo, hi]."""
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.error(f"{self.kind} key '{key}' must be an integer, got {v!r}")
+        if not lo <= v <= hi:
+            raise self.error(f"{self.kind} key '{key}' = {v} is out of range [{lo}, {hi}]")
+        return int(v)
+
+    def string(self, key: str, v: Any, choices: tuple[str, ...] | None = None) -> str:
+        """A string, one of ``choices`` when given."""
+        if not isinstance(v, str):
+            raise self.error(f"{self.kind} key '{key}' must be a string, got {v!r}")
+        if choices is not None and v not in choices:
+            raise self.error(f"{self.kind} key '{key}' must be one of {list(choices)}, "
+                             f"got {v!r}")
+        return v
