@@ -565,6 +565,11 @@ class BatchClosedLoop:
         self.origin[i] = lla
         h = self.home
         self.origin_ned[i] = geodetic_to_ned(*lla, h.lat_deg, h.lon_deg, h.alt_m)
+        # its down axis starts at the vehicle's own height (the barometric zero of its first
+        # samples, as EKF2's height reference: controller/estimator.py), not at the fix's
+        # altitude, whose vertical error would otherwise shift every height of the records'
+        # frame conversions (the vehicle rests on the ground while the zero is taken)
+        self.origin_ned[i, 2] = self.x[i, 2]
         self.target[i, 0:3] -= self.origin_ned[i]
 
     def to_home_frame(self, i: int, pos_ned) -> np.ndarray:
