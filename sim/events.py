@@ -3,9 +3,12 @@ the campaigns and ``hil-plant`` honour identically.
 
 Kinds (:data:`KINDS`):
 
-- ``arm`` (t = 0) and ``takeoff`` (t = :data:`TAKEOFF_AT_S`): a ground start is armed at once
-  and commanded to take off to the scenario's altitude 1 s later, as a pilot does with
-  ``hil-fc``;
+- ``arm`` (t = 0) and ``takeoff`` (t = :data:`TAKEOFF_AT_S`): a ground start is commanded to
+  arm at once and to take off to the scenario's altitude 1 s later, as a pilot does with
+  ``hil-fc``. The flight modes refuse the arm (TEMPORARILY_REJECTED) until the pre-arm checks
+  pass; the refused command and those after it wait and are asked again at every control step
+  (hil-fc and the offline loop alike), so on the estimator the arm and the take-off come in
+  the step where the estimator is first ready (about 2.2 s), on truth at 0 s and 1 s;
 - ``land``: the scenario's ``control.land_at`` (s);
 - ``wind``: a step gust starts or ends. These are *informational*: the gust is part of the wind
   model (plant/wind.py ``StepGust``, read at every physics step by the scalar and batched
