@@ -52,7 +52,13 @@ ARM = 400  # MAV_CMD_COMPONENT_ARM_DISARM
 
 
 def _stamp(process: str) -> Path:
-    return _jit.cache_dir() / f"warm-{process}"
+    # numba files its cache entries under each source file's path, so a second checkout of
+    # the same sources (a clean clone) shares the folder but none of its entries: the stamp
+    # names the checkout too
+    import hashlib
+
+    root = str(Path(__file__).resolve().parent.parent).encode()
+    return _jit.cache_dir() / f"warm-{process}-{hashlib.sha256(root).hexdigest()[:12]}"
 
 
 def is_warm(process: str) -> bool:
