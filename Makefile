@@ -3,10 +3,6 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
-# numba's cache folder is named after a hash of the compiled sources (plant/_jit.py): the warm
-# stamp inside it makes `warm` run once per version of those sources
-NUMBA_CACHE := $(shell $(PYTHON) plant/_jit.py)
-WARM_STAMP := $(NUMBA_CACHE)/warm-hil-fc
 export MAVLINK20 := 1
 # keep Rerun's analytics off and its config out of the home folder during tests
 export RERUN_ANALYTICS := 0
@@ -31,12 +27,11 @@ sysdeps:
 	    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq socat >/dev/null; \
 	  else echo "socat missing and not root: the serial-link tests will be skipped"; fi; }
 
-# Compile hil-plant's and hil-fc's kernels into numba's cache once, so that the first flight
-# does not wait for them (they start anyway: links up, not ready until compiled).
-warm: $(WARM_STAMP)
-
-$(WARM_STAMP): | $(STAMP)
-	@echo "warming numba's cache for these sources (once, a minute or two on 2 cores)"
+# Compile hil-plant's, hil-fc's and the closed loop's kernels into numba's cache once per
+# version of their sources and checkout (hil.warm keeps a stamp per process in the cache folder,
+# plant/_jit.py, and says "already in" otherwise), so that the first flight does not wait for
+# them (the processes start anyway: links up, not ready until compiled).
+warm: $(STAMP)
 	$(BIN)/python -m hil.warm
 
 lint: $(STAMP)
