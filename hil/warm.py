@@ -27,9 +27,27 @@ def warm_law() -> object:
 
 
 def _warm_fc() -> None:
+    """hil-fc's start-up path, then the flight computer's other entry points (step on an IMU
+    vector, sense and control apart: a step with a scenario command) on truth and on the
+    estimator, so that no two test workers compile them at once."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from controller.flight_computer import FlightComputer
     from hil.fc_process import load_kernels
+    from plant.signals import Target
 
     load_kernels("hil.warm:warm_law")
+    for source in ("truth", "estimator"):
+        fc = FlightComputer(warm_law(), source=source)
+        imu = np.concatenate([[0.0], np.zeros(12)])
+        fc.update_truth(SimpleNamespace(time_s=0.0, pos_ned=np.zeros(3), vel_ned=np.zeros(3),
+                                        quat=np.array([1.0, 0.0, 0.0, 0.0]),
+                                        rates=np.zeros(3)))
+        fc.step(imu, Target())
+        fc.sense(imu)
+        fc.control(Target())
 
 
 def _warm_sim() -> None:
