@@ -20,13 +20,12 @@ file is rejected naming the key::
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from plant.params import SaucerParams
-from plant.table_checks import TableChecks
+from plant.table_checks import TableChecks, read_shipped_toml
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -189,14 +188,5 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     ScenarioError
         On a malformed file or bad key; FileNotFoundError when there is no such scenario.
     """
-    p = Path(name_or_path)
-    if not p.suffix and not p.exists():
-        p = SCENARIO_DIR / f"{name_or_path}.toml"
-        if not p.exists():
-            shipped = sorted(f.stem for f in SCENARIO_DIR.glob("*.toml"))
-            raise FileNotFoundError(f"no scenario '{name_or_path}' (shipped: {shipped})")
-    try:
-        doc = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from exc
+    doc, p = read_shipped_toml(name_or_path, SCENARIO_DIR, "scenario", ScenarioError)
     return parse_scenario(doc, str(p))

@@ -1,9 +1,11 @@
-"""Checks of the values of a parsed TOML table (scenarios, campaigns): one implementation, whose
+"""Reading and checking the TOML files of scenarios and campaigns: one implementation, whose
 errors name the file's kind and the key."""
 
 from __future__ import annotations
 
 import math
+import tomllib
+from pathlib import Path
 from typing import Any
 
 
@@ -39,3 +41,27 @@ class TableChecks:
             raise self.error(f"{self.kind} key '{key}' must be one of {list(choices)}, "
                              f"got {v!r}")
         return v
+
+
+def read_shipped_toml(name_or_path: str | Path, folder: Path, kind: str,
+                      error: type[Exception]) -> tuple[dict[str, Any], Path]:
+    """The parsed TOML document of a file given by path, or of a shipped one by its name
+    (``folder/NAME.toml``), and the file it came from.
+
+    Raises
+    ------
+    FileNotFoundError
+        When a name is neither a file nor a shipped one (the shipped names listed).
+    error
+        When the file is not valid TOML (naming the file).
+    """
+    p = Path(name_or_path)
+    if not p.suffix and not p.exists():
+        p = folder / f"{name_or_path}.toml"
+        if not p.exists():
+            shipped = sorted(f.stem for f in folder.glob("*.toml"))
+            raise FileNotFoundError(f"no {kind} '{name_or_path}' (shipped: {shipped})")
+    try:
+        return tomllib.loads(p.read_text()), p
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{p}: not valid TOML: {exc}") from exc

@@ -33,7 +33,6 @@ import math
 import os
 import sys
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,7 +40,7 @@ from typing import Any
 import numpy as np
 
 import plant
-from plant.table_checks import TableChecks
+from plant.table_checks import TableChecks, read_shipped_toml
 
 CAMPAIGN_DIR = Path(plant.__file__).resolve().parent / "campaigns"
 from sim.loop import CONTROL_HZ, ESTIMATE_SOURCES, PHYSICS_HZ  # noqa: E402
@@ -221,16 +220,7 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     CampaignError
         On a malformed file or a bad key; FileNotFoundError when there is no such campaign.
     """
-    p = Path(name_or_path)
-    if not p.suffix and not p.exists():
-        p = CAMPAIGN_DIR / f"{name_or_path}.toml"
-        if not p.exists():
-            shipped = sorted(f.stem for f in CAMPAIGN_DIR.glob("*.toml"))
-            raise FileNotFoundError(f"no campaign '{name_or_path}' (shipped: {shipped})")
-    try:
-        doc = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{p}: not valid TOML: {exc}") from exc
+    doc, p = read_shipped_toml(name_or_path, CAMPAIGN_DIR, "campaign", CampaignError)
     return parse_campaign(doc, str(p))
 
 
